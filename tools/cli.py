@@ -1,0 +1,44 @@
+"""The `fallin` command: one entry point, one module per subcommand.
+
+Each subcommand module has `add_arguments(parser)` and `run(args) -> int` (the exit status: 0 success,
+1 the run did not end sorted and converged, 2 bad input).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "sorter": ("tools.sorter_cmd", "integrate the Toda / double-bracket sorter (Eq. 3-4, Fig. 2)"),
+    "sim": ("tools.sim", "run a scenario: world and every controller in one process"),
+    "scenarios": ("tools.scenarios_cmd", "list the built-in scenarios"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fallin", description="Robots that sort themselves by rank with the Brockett double-bracket flow."
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        command = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip())
+        module.add_arguments(command)
+        command.set_defaults(handler=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
