@@ -15,6 +15,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sorter": ("tools.sorter_cmd", "integrate the Toda / double-bracket sorter (Eq. 3-4, Fig. 2)"),
     "sim": ("tools.sim", "run a scenario: world and every controller in one process"),
     "scenarios": ("tools.scenarios_cmd", "list the built-in scenarios"),
+    "router": ("tools.router", "run the zenoh router every fallin process connects to"),
+    "bench-pingpong": ("tools.bench_pingpong", "zenoh round-trip benchmark: router + ping + pong processes"),
 }
 
 

@@ -1,0 +1,249 @@
+"""Helpers for integration tests that run real zenoh processes over real sockets (not a test module).
+
+Everything stays on 127.0.0.1, on ports picked with `free_port()`, with multicast scouting off. Child processes
+are started with subprocess (never fork() a process that has a zenoh session open), each in its own process
+group, and announce readiness with a line on stdout (`ready ...`) that the parent waits for: no sleeps.
+
+Run as a script, this file is also the tiny zenoh program the tests start in separate processes:
+
+    python tests/zenoh_helpers.py ROLE --connect tcp/127.0.0.1:PORT [...]
+
+with ROLE one of `pub`, `sub`, `token`, `queryable` (see `_roles`). Each prints `ready` once it is set up, may
+print result lines, and exits 0 on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+if str(REPO_ROOT) not in sys.path:  # when run as a script from tests/
+    sys.path.insert(0, str(REPO_ROOT))
+
+from tools.zenoh_args import free_port  # noqa: E402
+
+__all__ = [
+    "REPO_ROOT",
+    "Child",
+    "client_config",
+    "expect_line",
+    "free_port",
+    "kill",
+    "spawn",
+    "start_role",
+    "start_router",
+    "stop",
+]
+
+READY_TIMEOUT = 15.0
+
+
+def _child_env() -> dict[str, str]:
+    """The test's environment minus FALLIN_* (a developer's settings must not leak into tests), with the repo
+    importable."""
+    env = {key: value for key, value in os.environ.items() if not key.startswith("FALLIN_")}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO_ROOT), env.get("PYTHONPATH")]))
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _pump(stream, lines: queue.Queue) -> None:
+    with stream:
+        for line in stream:
+            lines.put(line.rstrip("\n"))
+    lines.put(None)  # EOF
+
+
+class Child(subprocess.Popen):
+    """`sys.executable *argv` in its own process group (start_new_session), stdin closed, stdout read line by
+    line in a thread (see `expect_line`), stderr inherited (pytest shows it on failure)."""
+
+    def __init__(self, argv: list[str]) -> None:
+        super().__init__(
+            [sys.executable, *argv],
+            cwd=REPO_ROOT,
+            env=_child_env(),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+        self.lines: queue.Queue[str | None] = queue.Queue()
+        self.output: list[str] = []  # every line `expect_line` has read, for failure messages
+        threading.Thread(target=_pump, args=(self.stdout, self.lines), daemon=True).start()
+
+
+def spawn(argv: list[str]) -> Child:
+    """Start `sys.executable *argv` as a `Child`."""
+    return Child(argv)
+
+
+def expect_line(proc: Child, prefix: str, timeout: float = READY_TIMEOUT) -> str:
+    """The next stdout line of `proc` starting with `prefix` (earlier lines are skipped); fails the test after
+    `timeout` seconds or if the process ends first."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            line = proc.lines.get(timeout=max(deadline - time.monotonic(), 0.0))
+        except queue.Empty:
+            raise AssertionError(f"no {prefix!r} line from {proc.args} within {timeout} s; got {proc.output}") from None
+        if line is None:
+            proc.lines.put(None)  # keep EOF visible to later calls
+            raise AssertionError(f"{proc.args} ended (status {proc.wait()}) before {prefix!r}; got {proc.output}")
+        proc.output.append(line)
+        if line.startswith(prefix):
+            return line
+
+
+def start_router(port: int, timeout: float = READY_TIMEOUT) -> Child:
+    """A fallin router listening on tcp/127.0.0.1:`port`, returned once it printed its ready line."""
+    proc = spawn(["-m", "tools.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"])
+    try:
+        expect_line(proc, "ready", timeout)
+    except BaseException:
+        stop(proc)
+        raise
+    return proc
+
+
+def start_role(role: str, port: int, *extra: str, timeout: float = READY_TIMEOUT) -> Child:
+    """One of this file's roles (see the module docstring), client of the router on `port`, once ready."""
+    proc = spawn([str(Path(__file__).resolve()), role, "--connect", f"tcp/127.0.0.1:{port}", *extra])
+    try:
+        expect_line(proc, "ready", timeout)
+    except BaseException:
+        stop(proc)
+        raise
+    return proc
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # a process we may not signal holds the pgid: something is still there
+        return True
+    return True
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0, sig: int = signal.SIGINT) -> int:
+    """Send `sig` to `proc`'s process group, wait for it, SIGKILL the group if it does not end in `timeout`;
+    assert that nothing of the group is left. Returns the exit status (negative: killed by that signal)."""
+    pgid = proc.pid  # start_new_session: the child leads its own group
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pgid, sig)
+    try:
+        status = proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pgid, signal.SIGKILL)
+        proc.wait(timeout=timeout)
+        raise AssertionError(f"{proc.args} ignored signal {sig} for {timeout} s; killed") from None
+    if _group_alive(pgid):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pgid, signal.SIGKILL)
+        raise AssertionError(f"process group {pgid} of {proc.args} outlived its leader")
+    return status
+
+
+def kill(proc: subprocess.Popen) -> None:
+    """SIGKILL `proc`'s process group (a crash: no cleanup at all) and reap it."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+
+
+def client_config(port: int) -> zenoh.Config:
+    """A client-mode config for an in-test session: connect to the router on 127.0.0.1:`port`, no scouting."""
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps("client"))
+    config.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    return config
+
+
+# --- the roles, run in child processes -----------------------------------------------------------------------
+
+
+def _roles(argv: list[str]) -> int:
+    import argparse
+
+    from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
+
+    parser = argparse.ArgumentParser(prog="zenoh_helpers.py")
+    parser.add_argument("role", choices=("pub", "sub", "token", "queryable"))
+    parser.add_argument("--key", default="fallin/test/data")
+    parser.add_argument("--count", type=int, default=100)
+    parser.add_argument("--size", type=int, default=64, help="payload bytes (pub), at least 8")
+    add_zenoh_arguments(parser)
+    args = parser.parse_args(argv)
+
+    with stop_on_signals() as stopped, open_session(args) as session:
+        if args.role == "pub":
+            # Publish only once the router has told us a subscriber matches; BLOCK so nothing is dropped.
+            publisher = session.declare_publisher(args.key, congestion_control=zenoh.CongestionControl.BLOCK)
+            matched = threading.Event()
+            listener = publisher.declare_matching_listener(lambda status: status.matching and matched.set())
+            if publisher.matching_status:
+                matched.set()
+            print("ready", flush=True)
+            if not matched.wait(READY_TIMEOUT):
+                print("error no matching subscriber", flush=True)
+                return 3
+            padding = b"\xa5" * max(args.size - 8, 0)
+            for seq in range(args.count):
+                publisher.put(seq.to_bytes(8, "big") + padding, timestamp=session.new_timestamp())
+            print(f"sent {args.count}", flush=True)
+            stopped.wait()  # stay up until told: closing right away could drop the tail of the send queue
+            listener.undeclare()
+        elif args.role == "sub":
+            received: list[int] = []
+            stamps: list[zenoh.Timestamp | None] = []
+
+            def on_sample(sample: zenoh.Sample) -> None:
+                received.append(int.from_bytes(sample.payload.to_bytes()[:8], "big"))
+                stamps.append(sample.timestamp)
+                if len(received) == args.count:
+                    in_order = received == list(range(args.count))
+                    stamped = all(stamp is not None for stamp in stamps)
+                    ordered = stamped and all(b >= a for a, b in itertools.pairwise(stamps))
+                    print(f"received {len(received)} in_order={in_order} timestamped={stamped and ordered}", flush=True)
+
+            session.declare_subscriber(args.key, on_sample)
+            print("ready", flush=True)
+            stopped.wait()
+        elif args.role == "token":
+            # Keep the token referenced: a LivelinessToken is undeclared when garbage
+            # collected. Callback subscribers and queryables, by contrast, run in the background.
+            token = session.liveliness().declare_token(args.key)
+            print(f"ready {session.zid()}", flush=True)
+            stopped.wait()
+            token.undeclare()
+        elif args.role == "queryable":
+
+            def on_query(query: zenoh.Query) -> None:
+                asked = query.payload.to_bytes() if query.payload is not None else b""
+                query.reply(query.key_expr, b"echo:" + asked + b":" + str(query.parameters).encode())
+
+            session.declare_queryable(args.key, on_query)
+            print("ready", flush=True)
+            stopped.wait()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_roles(sys.argv[1:]))
