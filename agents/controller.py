@@ -53,10 +53,14 @@ class Memory:
     dispersal_speed: float = 0.0
     seen_lower: bool = False
     seen_upper: bool = False
+    upper_exists: bool = False
     state: str = DISPERSE
     avoid_until: float = -math.inf
     avoid_turn: float = 0.0
     direction: tuple[float, float] = (0.0, 0.0)
+    previous_velocity: tuple[float, float] | None = None
+    sweep_until: float | None = None
+    sweep_sign: float = 1.0
 
     @property
     def role(self) -> str:
@@ -84,14 +88,19 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     """One control cycle: the command for `obs.tick` and the memory to keep."""
     if memory.dispersal_until is None:
         speed, memory = _uniform(memory, -params.dispersal_speed, params.dispersal_speed)
-        memory = replace(memory, dispersal_until=obs.t + params.dispersal_duration, dispersal_speed=speed)
+        memory = replace(
+            memory,
+            dispersal_until=obs.t + params.dispersal_duration,
+            dispersal_speed=speed,
+            direction=(0.0, math.copysign(1.0, speed)),
+        )
     lower = obs.fiducial(memory.robot - 1)
     upper = obs.fiducial(memory.robot + 1)
-    memory = replace(
-        memory,
-        seen_lower=memory.seen_lower or lower is not None,
-        seen_upper=memory.seen_upper or upper is not None,
-    )
+    seen_lower = memory.seen_lower or lower is not None
+    seen_upper = memory.seen_upper or upper is not None
+    upper_exists = memory.upper_exists or any(f.id > memory.robot for f in obs.fiducials)
+    if (seen_lower, seen_upper, upper_exists) != (memory.seen_lower, memory.seen_upper, memory.upper_exists):
+        memory = replace(memory, seen_lower=seen_lower, seen_upper=seen_upper, upper_exists=upper_exists)
 
     if obs.t < memory.dispersal_until:
         memory = replace(memory, state=DISPERSE)
@@ -102,14 +111,24 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
         command = Command(memory.robot, obs.tick, linear=memory.dispersal_speed * along)
         return _avoid_collisions(obs, command, memory, params)
 
-    vx, vy, state = _desired_velocity(obs, memory, params, lower, upper)
+    hidden = _needed_neighbour_hidden(memory, params, lower, upper)
+    memory = _sweep(obs, memory, params, hidden)
+    vx, vy, state = _desired_velocity(obs, memory, params, lower, upper, hidden)
     speed = math.hypot(vx, vy)
-    if state == FLOW and speed > 0.0:
-        memory = replace(memory, direction=(vx / speed, vy / speed))
+    direction = (vx / speed, vy / speed) if state == FLOW and speed > 0.0 else memory.direction
+    previous = memory.previous_velocity if state == FLOW else None
+    memory = replace(
+        memory,
+        state=state,
+        direction=direction,
+        previous_velocity=(vx, vy) if state == FLOW and params.integration == "ab2" else None,
+    )
+    if previous is not None:
+        vx, vy = 1.5 * vx - 0.5 * previous[0], 1.5 * vy - 0.5 * previous[1]
+        speed = math.hypot(vx, vy)
     if speed > params.max_speed:
         vx, vy = vx / speed * params.max_speed, vy / speed * params.max_speed
         speed = params.max_speed
-    memory = replace(memory, state=state)
 
     if params.drive == "holonomic":
         linear, lateral = _to_body(vx, vy, obs.heading)
@@ -118,29 +137,64 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     return _avoid_collisions(obs, command, memory, params)
 
 
+def _needed_neighbour_hidden(memory: Memory, params: ControllerParams, lower, upper) -> bool:
+    """Is a neighbour this robot needs (one it has seen, or knows exists) out of sight now?"""
+    needs_lower = memory.seen_lower or (params.infer_neighbours and memory.robot > 1)
+    needs_upper = memory.seen_upper or (params.infer_neighbours and memory.upper_exists)
+    return (needs_lower and lower is None) or (needs_upper and upper is None)
+
+
 def _desired_velocity(
-    obs: Observation, memory: Memory, params: ControllerParams, lower, upper
+    obs: Observation, memory: Memory, params: ControllerParams, lower, upper, hidden: bool
 ) -> tuple[float, float, str]:
     """The world-frame velocity Eq. 5-9 ask for, or the slow straight drive while a neighbour is hidden."""
     role = memory.role
+    yp = obs.y - params.y0 + params.epsilon
+    if hidden:
+        dx, dy = memory.direction
+        sign = memory.sweep_sign
+        return sign * dx * params.occlusion_speed, sign * dy * params.occlusion_speed, OCCLUDED
     if role == ALONE:
         return 0.0, 0.0, FLOW
-    needs_lower = role in (LAST, BETWEEN)
-    needs_upper = role in (FIRST, BETWEEN)
-    if (needs_lower and lower is None) or (needs_upper and upper is None):
-        dx, dy = memory.direction
-        return dx * params.occlusion_speed, dy * params.occlusion_speed, OCCLUDED
 
-    yp = obs.y - params.y0 + params.epsilon
     if role == FIRST:
-        yp_up = yp + upper.range * math.sin(obs.heading + upper.bearing)
-        return -2.0 * yp_up * yp_up, -params.line_gain * yp, FLOW
+        return -2.0 * _upper_square(yp, obs.heading, upper, params), -params.line_gain * yp, FLOW
     dx_low = lower.range * math.cos(obs.heading + lower.bearing)
     vy = yp * dx_low
     if role == LAST:
         return 2.0 * yp * yp, vy, FLOW
-    yp_up = yp + upper.range * math.sin(obs.heading + upper.bearing)
-    return 2.0 * (yp * yp - yp_up * yp_up), vy, FLOW
+    return 2.0 * (yp * yp - _upper_square(yp, obs.heading, upper, params)), vy, FLOW
+
+
+def _sweep(obs: Observation, memory: Memory, params: ControllerParams, hidden: bool) -> Memory:
+    """The creep of an occluded robot reverses after legs of random length (so that robots occluded
+    together do not lock into one rhythm), around occlusion_sweep seconds each."""
+    if not hidden or params.occlusion_sweep <= 0:
+        return replace(memory, sweep_until=None, sweep_sign=1.0) if memory.sweep_until is not None else memory
+    if memory.sweep_until is not None and obs.t < memory.sweep_until:
+        return memory
+    sign = 1.0 if memory.sweep_until is None else -memory.sweep_sign
+    leg, memory = _uniform(memory, 0.5 * params.occlusion_sweep, 1.5 * params.occlusion_sweep)
+    return replace(memory, sweep_until=obs.t + leg, sweep_sign=sign)
+
+
+def _upper_square(yp: float, heading: float, upper, params: ControllerParams) -> float:
+    """y'_up^2 from the fiducial reading of robot r + 1.
+
+    The reading is taken as true (the paper filters nothing), but the square of a noisy offset is biased
+    upward by the noise variance: with bearing noise +-b at range d that is about (d b)^2 / 3, which at 8 m
+    drives a robot sideways at 0.1 m/s for ever, away from its neighbour, so ever faster. Subtracting the
+    variance the finder's specification gives makes the estimate unbiased.
+    """
+    angle = heading + upper.bearing
+    yp_up = yp + upper.range * math.sin(angle)
+    if not params.unbiased_squares:
+        return yp_up * yp_up
+    variance = (
+        (upper.range * math.cos(angle) * params.fiducial_bearing_noise) ** 2
+        + (math.sin(angle) * params.fiducial_range_noise) ** 2
+    ) / 3.0
+    return yp_up * yp_up - variance
 
 
 def _steer(vx: float, vy: float, speed: float, heading: float, params: ControllerParams) -> tuple[float, float, float]:
@@ -148,8 +202,11 @@ def _steer(vx: float, vy: float, speed: float, heading: float, params: Controlle
     if speed == 0.0:
         return 0.0, 0.0, 0.0
     error = _wrap(heading - math.atan2(vy, vx))
+    linear = speed * math.cos(error)
+    if params.reverse and abs(error) > math.pi / 2:
+        error = _wrap(error + math.pi)  # align the robot's axis with v and back along it
     angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * error))
-    return speed * math.cos(error), 0.0, angular
+    return linear, 0.0, angular
 
 
 def _avoid_collisions(

@@ -38,28 +38,60 @@ class ControllerParams:
     max_turn_rate: float = 1.7
     # Eq. 9 says y'_n = 0: the robot in the first place holds the line, returning to it at this rate (1/s).
     line_gain: float = 1.0
+    # Eq. 10 turns the heading toward v; with reverse the robot turns its axis toward v or -v, whichever is
+    # nearer, and backs along it (Eq. 11's cos is then negative). Sensor noise flips the sign of small
+    # desired velocities from tick to tick: without reverse each flip starts a half turn at full rate, and
+    # the sum of those part-turns walks a robot steadily away from its resting place.
+    reverse: bool = True
     # Laser readings count as "in front" within this half-angle of the heading.
     avoid_half_angle: float = math.radians(60.0)
-    # Collision avoidance runs only for a robot that is trying to drive forward faster than this.
-    avoid_min_speed: float = 0.02
+    # Collision avoidance runs only for a robot trying to drive forward faster than this: one slower than the
+    # avoidance speed itself (a robot settling next to a neighbour) gains nothing from a manoeuvre.
+    avoid_min_speed: float = 0.1
     collision_avoidance: bool = True
+    # A robot's id is its rank, so robot r > 1 knows r - 1 exists, and one that has seen any id above r knows
+    # r + 1 exists: it counts them as needed before it has seen them. Without this two sorted halves of the
+    # team that never saw each other across the line are a stable, unsorted equilibrium.
+    infer_neighbours: bool = True
+    # While a needed neighbour is hidden the robot creeps at occlusion_speed in its last direction (the
+    # paper), reversing it after every occlusion_sweep seconds of unbroken occlusion (0: never). A creep that
+    # never turns takes a robot out of fiducial range for good, and with it the one that needs it.
+    occlusion_sweep: float = 10.0
+    # The world holds each command for a whole tick, which makes Eq. 5-9 a forward Euler scheme; Euler
+    # amplifies the flow's oscillating modes and drifts the spectrum by O(tick). With "ab2" the robot sends
+    # 1.5 v_k - 0.5 v_(k-1), the second-order Adams-Bashforth step, from its own last velocity: still local,
+    # and it keeps the ideal profile's final positions on the initial set (see README, "The model").
+    integration: str = "euler"
+    # The fiducial finder's specified noise (uniform, +-), which the robot knows from its data sheet; the
+    # scenario copies it from the sensor parameters. Used only to unbias squared offsets (see controller).
+    fiducial_range_noise: float = 0.0
+    fiducial_bearing_noise: float = 0.0
+    unbiased_squares: bool = True
 
     def validate(self) -> list[str]:
         """Every problem with these values, as messages naming the field (empty when all is well)."""
         problems = []
         for name, value in vars(self).items():
-            if isinstance(value, bool) or name == "drive":
+            if name in CHOICES:
+                if value not in CHOICES[name]:
+                    allowed = " or ".join(repr(c) for c in CHOICES[name])
+                    problems.append(f"controller.{name} must be {allowed}, got {value!r}")
+            elif isinstance(value, bool):
                 continue
-            if not isinstance(value, int | float) or math.isnan(value):
+            elif not isinstance(value, int | float) or math.isnan(value):
                 problems.append(f"controller.{name} must be a number, got {value!r}")
             elif name not in ("y0", "epsilon") and value < 0:
                 problems.append(f"controller.{name} must be >= 0, got {value!r}")
-            elif name not in ("max_speed",) and math.isinf(value):
+            elif name != "max_speed" and math.isinf(value):
                 problems.append(f"controller.{name} must be finite, got {value!r}")
-        if self.drive not in ("unicycle", "holonomic"):
-            problems.append(f"controller.drive must be 'unicycle' or 'holonomic', got {self.drive!r}")
         if self.avoid_duration_max < self.avoid_duration_min:
             problems.append("controller.avoid_duration_max must be >= controller.avoid_duration_min")
         if self.stop_distance > self.avoid_distance:
             problems.append("controller.stop_distance must be <= controller.avoid_distance")
         return problems
+
+
+CHOICES: dict[str, tuple[str, ...]] = {
+    "drive": ("unicycle", "holonomic"),
+    "integration": ("euler", "ab2"),
+}

@@ -54,10 +54,24 @@ def test_last_role_from_lower_only():
     assert memory.role == ctl.LAST
 
 
-def test_alone_stands_still():
-    command, memory = ctl.step(obs(), after_dispersal(), IDEAL)
+def test_alone_first_rank_stands_still():
+    command, memory = ctl.step(obs(robot=1), after_dispersal(robot=1), IDEAL)
     assert (command.linear, command.lateral, command.angular) == (0.0, 0.0, 0.0)
+    assert memory.role == ctl.ALONE and memory.state == ctl.FLOW
+
+
+def test_a_robot_above_rank_one_knows_its_lower_neighbour_exists():
+    _, memory = ctl.step(obs(robot=2), after_dispersal(robot=2), IDEAL)
+    assert memory.role == ctl.ALONE and memory.state == ctl.OCCLUDED
+    paper = replace(IDEAL, infer_neighbours=False)
+    _, memory = ctl.step(obs(robot=2), after_dispersal(robot=2), paper)
     assert memory.state == ctl.FLOW
+
+
+def test_seeing_a_higher_id_means_the_upper_neighbour_exists():
+    # Robot 1 sees robot 3 but not robot 2: robot 2 must exist, so robot 1 is occluded, not alone and still.
+    _, memory = ctl.step(obs(robot=1, fiducials=[seen(3, 2.0, 0.5, 0.0)]), after_dispersal(robot=1), IDEAL)
+    assert memory.upper_exists and memory.role == ctl.ALONE and memory.state == ctl.OCCLUDED
 
 
 def test_between_follows_eq_6_and_7():
@@ -77,7 +91,9 @@ def test_last_follows_corrected_eq_5():
 
 def test_first_follows_eq_8_and_holds_the_line():
     params = replace(IDEAL, line_gain=2.0)
-    command, _ = ctl.step(obs(y=0.25, fiducials=[seen(3, 1.0, 0.5, 0.0)]), after_dispersal(), params)
+    observation = obs(robot=1, y=0.25, fiducials=[seen(2, 1.0, 0.5, 0.0)])
+    command, memory = ctl.step(observation, after_dispersal(robot=1), params)
+    assert memory.role == ctl.FIRST
     assert command.linear == pytest.approx(-2 * 0.75**2)
     assert command.lateral == pytest.approx(-2.0 * 0.25)
 
@@ -198,3 +214,46 @@ def test_same_inputs_same_outputs():
 def test_command_carries_the_observation_tick():
     command, _ = ctl.step(obs(tick=42), after_dispersal(), IDEAL)
     assert command.tick == 42 and command.robot == 2
+
+
+def test_occluded_creep_reverses_after_a_random_leg():
+    memory = after_dispersal()
+    _, memory = ctl.step(obs(y=0.5, fiducials=[seen(1, 3.0, 0.0, 0.0)]), memory, IDEAL)
+    command, memory = ctl.step(obs(t=10.0, y=0.5), memory, IDEAL)
+    first_leg_end = memory.sweep_until
+    assert 0.5 * IDEAL.occlusion_sweep <= first_leg_end - 10.0 <= 1.5 * IDEAL.occlusion_sweep
+    forward = command.linear
+    command, memory = ctl.step(obs(t=first_leg_end, y=0.5), memory, IDEAL)
+    assert command.linear == pytest.approx(-forward) and memory.sweep_until > first_leg_end
+    # Seeing again ends the sweep; the next occlusion starts a fresh leg in the flow's direction.
+    _, memory = ctl.step(obs(t=first_leg_end + 1, y=0.5, fiducials=[seen(1, 3.0, 0.0, 0.0)]), memory, IDEAL)
+    assert memory.sweep_until is None and memory.sweep_sign == 1.0
+
+
+def test_squared_offset_of_a_noisy_reading_is_unbiased():
+    import numpy as np
+
+    noise = math.radians(3.0)
+    params = replace(IDEAL, fiducial_bearing_noise=noise, fiducial_range_noise=0.015)
+    rng = np.random.default_rng(0)
+    speeds = []
+    for _ in range(4000):
+        # Robot 1 on the line, robot 2 on the line 8 m ahead: the true dx/dt of robot 1 is 0.
+        reading = Fiducial(2, 8.0 + rng.uniform(-0.015, 0.015), rng.uniform(-noise, noise))
+        command, _ = ctl.step(obs(robot=1, y=0.0, fiducials=[reading]), after_dispersal(robot=1), params)
+        speeds.append(command.linear)
+    assert abs(np.mean(speeds)) < 0.01  # biased, it would be -2 (8 * 3 deg)^2 / 3 = -0.117 m/s
+    biased = replace(params, unbiased_squares=False)
+    command, _ = ctl.step(obs(robot=1, y=0.0, fiducials=[Fiducial(2, 8.0, noise)]), after_dispersal(1), biased)
+    assert command.linear == pytest.approx(-2 * (8.0 * math.sin(noise)) ** 2)
+
+
+def test_reverse_backs_along_the_axis_instead_of_turning_round():
+    params = replace(LIFELIKE, collision_avoidance=False, max_speed=math.inf)
+    # Desired +x, heading -x (pi): with reverse the robot backs up without turning.
+    observation = obs(y=0.5, heading=math.pi, fiducials=[seen(1, 0.0, 0.0, math.pi)])
+    observation = replace(observation, fiducials=(Fiducial(1, 1e-9, 0.0),))
+    command, _ = ctl.step(observation, after_dispersal(), params)
+    assert command.linear == pytest.approx(-2 * 0.25) and abs(command.angular) < 1e-6
+    command, _ = ctl.step(observation, after_dispersal(), replace(params, reverse=False))
+    assert abs(command.angular) == pytest.approx(params.max_turn_rate)

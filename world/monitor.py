@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import itertools
+import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,23 +26,31 @@ def inversions(state: WorldState) -> int:
 
 @dataclass
 class ConvergenceMonitor:
-    """Converged once sorted with every speed below `params.speed` for `params.hold` seconds; the convergence
+    """Converged once the robots have stayed sorted for `params.hold` seconds while none of them moved
+    further than `params.speed * params.hold` from where it was at the start of that stretch: their mean
+    speeds are near zero, whatever jitter sensor noise leaves in the instantaneous ones. The convergence
     time is when that quiet, sorted stretch began."""
 
     params: ConvergenceParams
-    quiet_since: float | None = None
     converged_at: float | None = None
-    moving: int = field(default=0)
+    moving: int = 0
+    _window: deque[tuple[float, dict[int, tuple[float, float]]]] = field(default_factory=deque)
 
     def update(self, state: WorldState) -> bool:
         self.moving = sum(1 for r in state.robots if r.speed >= self.params.speed)
-        if self.moving == 0 and is_sorted(state):
-            if self.quiet_since is None:
-                self.quiet_since = state.t
-            if state.t - self.quiet_since >= self.params.hold - 1e-9:
-                self.converged_at = self.quiet_since
-        else:
-            self.quiet_since = None
+        if not is_sorted(state):
+            self._window.clear()
+            return False
+        window = self._window
+        window.append((state.t, {r.id: (r.x, r.y) for r in state.robots}))
+        hold = self.params.hold - 1e-9
+        while len(window) > 1 and state.t - window[1][0] >= hold:
+            window.popleft()
+        start_t, start = window[0]
+        if state.t - start_t >= hold:
+            reach = self.params.speed * self.params.hold
+            if all(math.dist(start[r.id], (r.x, r.y)) <= reach for r in state.robots if r.id in start):
+                self.converged_at = start_t
         return self.converged_at is not None
 
 

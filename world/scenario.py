@@ -40,11 +40,14 @@ class SensorParams:
     """The fiducial finder and laser range finder.
 
     The paper leaves the fiducial finder to Stage. Its scheme needs a robot to see its neighbours on either
-    side whatever its heading, so the finder looks all round (fov 2 pi), and its range (20 m) covers the
-    widest built-in scenario. Noise is uniform, as in the paper: +-range_noise m, +-bearing_noise rad.
+    side whatever its heading, so the finder looks all round (fov 2 pi). A lifelike run spreads the team far
+    wider than it started (the final x set of 8 robots on a 1 m grid is often 10-30 m off), and a robot that
+    loses its neighbour out of range never finds it again: with a 20 m range 7 of 20 random 8-robot runs
+    failed, with 50 m none did (README, "Measured"). Noise is uniform, as in the paper: +-range_noise m,
+    +-bearing_noise rad.
     """
 
-    fiducial_range: float = 20.0
+    fiducial_range: float = 50.0
     fiducial_fov: float = 2 * math.pi
     range_noise: float = 0.015
     bearing_noise: float = math.radians(3.0)
@@ -121,13 +124,17 @@ def ideal_profile() -> Profile:
     """The paper's "idealistic" run: holonomic points, no speed limit, no contacts, exact unoccluded sensing."""
     return Profile(
         name="ideal",
-        world=WorldParams(tick=0.01, substeps=1, drive="holonomic", collisions=False),
+        world=WorldParams(tick=0.005, substeps=1, drive="holonomic", collisions=False),
         sensors=SensorParams(
             fiducial_range=math.inf, range_noise=0.0, bearing_noise=0.0, occlusion=False, laser=False
         ),
         body=BodyParams(max_speed=math.inf, max_turn_rate=math.inf),
         controller=ControllerParams(
-            drive="holonomic", max_speed=math.inf, dispersal_duration=0.0, collision_avoidance=False
+            drive="holonomic",
+            max_speed=math.inf,
+            dispersal_duration=0.0,
+            collision_avoidance=False,
+            integration="ab2",
         ),
         convergence=ConvergenceParams(speed=0.01, hold=1.0),
     )
@@ -246,7 +253,13 @@ def from_dict(
             problems.append(f"[{section}] must be a table, got {overrides!r}")
             overrides = {}
         sections[attr] = _override(getattr(base, attr), cls, section, overrides, problems)
-    controller = replace(sections["controller"], y0=y0, epsilon=epsilon)
+    sections["controller"] = controller = replace(
+        sections["controller"],
+        y0=y0,
+        epsilon=epsilon,
+        fiducial_range_noise=sections["sensors"].range_noise,
+        fiducial_bearing_noise=sections["sensors"].bearing_noise,
+    )
     problems.extend(controller.validate())
     world = sections["world"]
     if world.drive not in ("unicycle", "holonomic"):

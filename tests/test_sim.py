@@ -1,0 +1,136 @@
+"""Whole runs in one process: the ideal profile is the sorter's flow, the lifelike one still sorts."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import subprocess
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents import sorter
+from tools.sim import simulate
+from world import scenario as sc
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_with_trajectory(scenario: sc.Scenario) -> tuple[dict, np.ndarray, np.ndarray]:
+    """The summary, and x and y of every robot (by rank) after every tick."""
+    xs, ys = [], []
+
+    def record(observations, commands, memories, state) -> None:
+        xs.append([r.x for r in state.robots])
+        ys.append([r.y for r in state.robots])
+
+    report = simulate(scenario, observers=(record,))
+    return report, np.asarray(xs), np.asarray(ys)
+
+
+def flow(scenario: sc.Scenario, steps: int, integrator: str) -> tuple[np.ndarray, np.ndarray]:
+    """The sorter's flow (Eq. 5-9 in rank order) from the scenario's start, one row per tick after the start."""
+    x0 = [r.x for r in scenario.robots]
+    yp0 = np.full(scenario.n, scenario.initial_offset + scenario.epsilon)
+    _, x, yp = sorter.robot_flow_trajectory(x0, yp0, dt=scenario.profile.world.tick, steps=steps, integrator=integrator)
+    return x[1:], yp[1:]
+
+
+def check_ideal(report: dict, scenario: sc.Scenario, set_tolerance: float) -> None:
+    assert report["sorted"] and report["converged"], report
+    finals = [r["x"] for r in report["robots"]]
+    assert finals == sorted(finals)
+    assert report["position_set_error"] <= set_tolerance
+    assert report["collisions"] == 0
+
+
+@settings(max_examples=10)
+@given(n=st.integers(2, 12), seed=st.integers(0, 10**6))
+def test_ideal_sorts_any_permutation_and_is_the_flow(n: int, seed: int) -> None:
+    scenario = sc.load("random", robots=n, seed=seed, profile="ideal")
+    report, xs, ys = run_with_trajectory(scenario)
+    check_ideal(report, scenario, set_tolerance=0.01)
+    # The robots' motion is the sorter's flow, discretised as the robots do (Adams-Bashforth 2 on
+    # zero-order-hold ticks), to well within 1 cm; the rank-1 robot's y is not part of the flow.
+    x_flow, yp_flow = flow(scenario, len(xs), "ab2")
+    assert np.max(np.abs(xs - x_flow)) < 0.01
+    assert np.max(np.abs(ys[:, 1:] - scenario.y0 - yp_flow[:, 1:])) < 0.01
+
+
+@pytest.mark.parametrize(("n", "set_tolerance"), [(16, 0.02), (32, 0.2)])
+def test_ideal_sorts_large_teams(n: int, set_tolerance: float) -> None:
+    scenario = sc.load("random", robots=n, seed=1, profile="ideal")
+    check_ideal(simulate(scenario), scenario, set_tolerance)
+
+
+@pytest.mark.parametrize("name", ["paper-a", "paper-i"])
+def test_ideal_paper_rows_follow_the_exact_flow_to_a_centimetre(name: str) -> None:
+    scenario = sc.load(name, profile="ideal")
+    report, xs, ys = run_with_trajectory(scenario)
+    check_ideal(report, scenario, set_tolerance=0.01)
+    x_exact, yp_exact = flow(scenario, len(xs), "qr")
+    assert np.max(np.abs(xs - x_exact)) < 0.011
+    assert np.max(np.abs(ys[:, 1:] - scenario.y0 - yp_exact[:, 1:])) < 0.011
+
+
+def test_ideal_paper_a_ends_on_the_eigenvalues_of_fig_2() -> None:
+    report = simulate(sc.load("paper-a", profile="ideal"))
+    assert [r["x"] for r in report["robots"]] == pytest.approx([1.0, 2.0, 3.0, 6.0], abs=0.01)
+    assert all(abs(r["y"]) < 0.01 for r in report["robots"])
+
+
+def _lifelike(args: tuple[str, int | None, int]) -> tuple[bool, float | None]:
+    name, robots, seed = args
+    report = simulate(sc.load(name, robots=robots, seed=seed, profile="lifelike"))
+    return report["sorted"] and report["converged"], report["convergence_time"]
+
+
+@pytest.mark.parametrize(("name", "robots"), [("paper-a", None), ("paper-i", None), ("random", 6), ("random", 8)])
+def test_lifelike_converges_sorted_for_nine_seeds_in_ten(name: str, robots: int | None) -> None:
+    seeds = range(1, 11)
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        results = list(pool.map(_lifelike, [(name, robots, seed) for seed in seeds]))
+    converged = [seed for seed, (ok, _) in zip(seeds, results, strict=True) if ok]
+    assert len(converged) >= 9, f"{name}: converged for seeds {converged} only"
+    assert all(time is not None and time <= 900 for ok, time in results if ok)
+
+
+def test_same_seed_same_run_different_seed_different_run() -> None:
+    first = simulate(sc.load("paper-a", seed=3))
+    assert simulate(sc.load("paper-a", seed=3)) == first
+    assert simulate(sc.load("paper-a", seed=4))["robots"] != first["robots"]
+
+
+def test_lifelike_bodies_never_overlap_beyond_contact() -> None:
+    report = simulate(sc.load("random", robots=8, seed=2))
+    assert report["closest_approach"] > 0.38 - 0.02  # two bodies side by side: their width apart
+
+
+def test_sim_cli_json_and_exit_status() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "sim", "--scenario", "paper-a", "--profile", "ideal", "--json"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert {"sorted", "converged", "convergence_time", "sim_time", "collisions", "robots"} <= set(report)
+    assert set(report["robots"][0]) >= {"id", "x0", "y0", "x", "y"}
+    unconverged = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "sim", "--scenario", "paper-a", "--max-time", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert unconverged.returncode == 1
+    assert "sorted no" in unconverged.stdout and "converged no" in unconverged.stdout
