@@ -940,3 +940,15 @@ def schema_for(type_name: str) -> dict[str, Any]:
 def schema_bytes(type_name: str) -> bytes:
     """The JSON Schema of a message type as compact UTF-8 JSON (for an MCAP schema, encoding "jsonschema")."""
     return json.dumps(schema_for(type_name), separators=(",", ":"), ensure_ascii=False).encode("utf-8")
+
+
+def json_safe(value: Any) -> Any:
+    """`value` (nested dicts, lists, numbers) with every non-finite float made None, so that it fits an
+    Event's detail, which carries finite numbers only."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: json_safe(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(item) for item in value]
+    return value

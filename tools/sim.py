@@ -11,10 +11,10 @@ from collections.abc import Callable
 
 from agents import controller
 from agents.wire import Command, Observation, WorldState
-from tools.progress import Progress, print_summary
+from tools.progress import print_summary
 from world import scenario as scenarios
-from world.monitor import ConvergenceMonitor, exit_status, summary
-from world.world import World
+from world.loop import TickLoop
+from world.monitor import exit_status
 
 # Called once per tick with what was observed, what was commanded, and the ground truth that followed.
 TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, controller.Memory], WorldState], None]
@@ -38,30 +38,28 @@ def scenario_from_args(args: argparse.Namespace) -> scenarios.Scenario:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_arguments(parser)
+    parser.add_argument(
+        "--record",
+        metavar="OUT.mcap",
+        help="also write the run into an MCAP file, as `fallin record` would (read it with fallin info/analyze/replay)",
+    )
+    parser.add_argument("--run", default="sim", help="run name of the recorded keys, fallin/RUN/... (default sim)")
 
 
 def simulate(scenario: scenarios.Scenario, observers: tuple[TickObserver, ...] = ()) -> dict:
     """Run `scenario` to convergence or its max time and return the summary."""
-    world = World(scenario)
+    loop = TickLoop(scenario)
     params = scenario.profile.controller
     memories = {spec.id: controller.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
-    monitor = ConvergenceMonitor(scenario.profile.convergence)
-    initial = state = world.state()
-    progress = Progress(scenario)
-    while state.t < scenario.max_time - 1e-9:
-        observations = world.observe()
+    while loop.running:
+        observations = loop.world.observe()
         commands = {}
         for robot_id, obs in observations.items():
             commands[robot_id], memories[robot_id] = controller.step(obs, memories[robot_id], params)
-        state = world.step(commands)
+        state = loop.step(commands)
         for observer in observers:
             observer(observations, commands, memories, state)
-        converged = monitor.update(state)
-        progress.update(state, monitor)
-        if converged:
-            break
-    progress.close()
-    return summary(scenario, initial, state, monitor, closest_approach=world.closest_approach)
+    return loop.report()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,7 +68,21 @@ def run(args: argparse.Namespace) -> int:
     except scenarios.ScenarioError as exc:
         print(f"fallin sim: {exc}", file=sys.stderr)
         return 2
-    report = simulate(scenario)
+    recording = None
+    if getattr(args, "record", None):
+        from tools.recording import SimRecording  # only a recording sim needs mcap
+
+        try:
+            recording = SimRecording(args.record, args.run, scenario)
+        except (OSError, ValueError) as exc:  # ValueError: WireError for a bad --run
+            print(f"fallin sim: cannot record into {args.record}: {exc}", file=sys.stderr)
+            return 2
+    report = None
+    try:
+        report = simulate(scenario, (recording.observe,) if recording else ())
+    finally:
+        if recording is not None:
+            recording.finish(report)
     if args.json:
         print(json.dumps(report))
     else:

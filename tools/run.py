@@ -1,0 +1,291 @@
+"""Run a scenario as a distributed swarm on this machine: a zenoh router, the world, and one OS process per
+robot, each with its own zenoh session, all on 127.0.0.1 on a port picked for this run.
+
+    fallin run --scenario paper-a
+
+The world's summary is printed on stdout (JSON with --json) and its progress on stderr; the exit status is the
+world's: 0 converged sorted, 1 not (or robots never came), 2 bad input. Ctrl-C or SIGTERM stops the run: the world
+first (it publishes the summary so far), then the robots, then the router; anything that lingers past a grace
+period is killed, nothing is left behind, and the exit status is 0.
+
+This command opens no zenoh session itself: it only starts and stops processes (`python -m tools.cli ...`), all
+in one new process group, so a Ctrl-C at the terminal reaches this process alone and it stops the others in order.
+Several runs at once do not interfere: each has its own port and its own run name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import os
+import queue
+import secrets
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from agents.wire import WireError, check_run
+from tools.sim import add_scenario_arguments, scenario_from_args
+from tools.world_cmd import add_run_arguments
+from tools.zenoh_args import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG, free_port, stop_on_signals
+from world import scenario as scenarios
+
+ROUTER_READY_TIMEOUT = 20.0
+ROUTER_ATTEMPTS = 3
+WORLD_GRACE = 10.0
+"""Seconds the world gets to finish after SIGINT before it is killed."""
+ROBOT_GRACE = 10.0
+"""Seconds the robots get to leave after the world ended (they leave on its "finished" event) before SIGINT."""
+STOP_GRACE = 5.0
+"""Seconds a process gets after SIGINT before SIGKILL."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_scenario_arguments(parser)
+    parser.add_argument("--run", help="the run's name (default: a fresh unique one)")
+    parser.add_argument(
+        "--record", metavar="OUT.mcap", help="also record the run into an MCAP file (a `fallin record` process)"
+    )
+    add_run_arguments(parser)
+
+
+def say(text: str) -> None:
+    """A line on stderr, in one write (the run's processes share the stream)."""
+    sys.stderr.write(f"fallin run: {text}\n")
+    sys.stderr.flush()
+
+
+def fresh_run_name() -> str:
+    return f"run-{os.getpid()}-{secrets.token_hex(4)}"
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Linux: the child gets SIGTERM if this process dies without stopping it (e.g. SIGKILL)."""
+    if _PRCTL is not None:
+        _PRCTL(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+_PRCTL = None
+if sys.platform.startswith("linux"):
+    with contextlib.suppress(OSError, AttributeError):
+        _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
+
+
+class Orchestra:
+    """The processes of one run, started and stopped in order."""
+
+    def __init__(
+        self, args: argparse.Namespace, scenario: scenarios.Scenario, name: str, stop: threading.Event
+    ) -> None:
+        self.args = args
+        self.scenario = scenario
+        self.ids = tuple(sorted(spec.id for spec in scenario.robots))
+        self.name = name
+        self.stop = stop
+        self.pgid = 0  # the router leads the group; the others join it
+        self.router: subprocess.Popen | None = None
+        self.world: subprocess.Popen | None = None
+        self.robots: dict[int, subprocess.Popen] = {}
+        self.recorder: subprocess.Popen | None = None
+        self.endpoint = ""
+
+    def _spawn(self, argv: list[str], stdout=None, stderr=None) -> subprocess.Popen:
+        return subprocess.Popen(
+            [sys.executable, "-m", "tools.cli", *argv],
+            stdin=subprocess.DEVNULL,
+            stdout=stdout,
+            stderr=stderr,
+            process_group=self.pgid,
+            preexec_fn=_die_with_parent if _PRCTL is not None else None,
+            env=_child_environment(),
+        )
+
+    def _start_router(self) -> bool:
+        for _ in range(ROUTER_ATTEMPTS):
+            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+            self.pgid = 0
+            router = self._spawn(["router", "--listen", self.endpoint], stdout=subprocess.PIPE)
+            self.router = router
+            self.pgid = router.pid
+            lines: queue.Queue[str | None] = queue.Queue()
+            threading.Thread(target=_pump, args=(router.stdout, lines), name="fallin-run-router", daemon=True).start()
+            deadline = time.monotonic() + ROUTER_READY_TIMEOUT
+            while not self.stop.is_set() and (remaining := deadline - time.monotonic()) > 0:
+                try:
+                    line = lines.get(timeout=min(remaining, 0.5))
+                except queue.Empty:
+                    continue
+                if line is None:
+                    break
+                if line.startswith("ready"):
+                    return True
+            if self.stop.is_set():
+                return False
+            _stop(router, "router")  # it failed (e.g. the port was taken meanwhile): another port
+        say("the zenoh router did not start")
+        return False
+
+    def _start_recorder(self) -> bool:
+        """`fallin record OUT --run NAME` on the run's router, once it is subscribed (its ready line). Its output goes
+        to stderr: stdout carries only the world's summary. It ends by itself on the world's "finished" event."""
+        sc = self.scenario
+        argv = ["record", self.args.record, "--run", self.name, "--connect", self.endpoint]
+        for key, value in (("scenario", sc.name), ("profile", sc.profile.name), ("seed", sc.seed)):
+            argv += ["--metadata", f"{key}={value}"]
+        self.recorder = self._spawn(argv, stdout=sys.stderr.fileno(), stderr=subprocess.PIPE)
+        ready = threading.Event()
+        threading.Thread(
+            target=_forward_lines, args=(self.recorder.stderr, ready), name="fallin-run-recorder", daemon=True
+        ).start()
+        deadline = time.monotonic() + ROUTER_READY_TIMEOUT
+        while not ready.wait(0.25):
+            if self.stop.is_set() or self.recorder.poll() is not None or time.monotonic() > deadline:
+                break
+        if ready.is_set() and self.recorder.poll() is None:
+            return True
+        if not self.stop.is_set():
+            say(f"the recorder did not start (status {self.recorder.poll()})")
+        return False
+
+    def _world_argv(self) -> list[str]:
+        a = self.args
+        argv = ["world", "--scenario", a.scenario, "--run", self.name, "--connect", self.endpoint]
+        for flag, value in (
+            ("--profile", a.profile),
+            ("--robots", a.robots),
+            ("--seed", a.seed),
+            ("--max-time", a.max_time),
+            ("--stats", a.stats),
+        ):
+            if value is not None:
+                argv += [flag, str(value)]
+        argv += ["--clock", a.clock, "--rate", repr(a.rate), "--start-timeout", repr(a.start_timeout)]
+        argv += ["--command-timeout", repr(a.command_timeout), "--deadman", repr(a.deadman)]
+        if a.json:
+            argv.append("--json")
+        return argv
+
+    def play(self) -> int:
+        """Start everything, wait for the world, stop everything. The exit status."""
+        if not self._start_router():
+            return 0 if self.stop.is_set() else 1
+        if self.args.record and not self._start_recorder():
+            return 0 if self.stop.is_set() else 1
+        if self.stop.is_set():
+            return 0
+        try:
+            self.world = self._spawn(self._world_argv())
+            for rid in self.ids:
+                argv = ["robot", "--run", self.name, "--id", str(rid), "--connect", self.endpoint]
+                self.robots[rid] = self._spawn(argv)
+        except OSError as error:  # e.g. the router (the group's leader) died: no group to join
+            say(f"cannot start the run's processes: {error}")
+            return 1
+        pids = ", ".join(f"{rid}:{proc.pid}" for rid, proc in self.robots.items())
+        say(
+            f"run {self.name} on {self.endpoint}: router pid {self.router.pid}, world pid {self.world.pid}, "
+            f"robot pids {pids}"
+        )
+        wake = threading.Event()
+        threading.Thread(target=lambda: (self.world.wait(), wake.set()), name="fallin-run-world", daemon=True).start()
+        threading.Thread(target=lambda: (self.stop.wait(), wake.set()), name="fallin-run-stop", daemon=True).start()
+        wake.wait()
+        if self.stop.is_set() and self.world.poll() is None:
+            _stop(self.world, "world", grace=WORLD_GRACE)
+            return 0
+        status = self.world.wait()
+        if self.stop.is_set():
+            return 0
+        if status < 0:
+            say(f"the world was killed by signal {-status}")
+            status = 1
+        deadline = time.monotonic() + ROBOT_GRACE
+        for proc in self.robots.values():  # they leave on the world's "finished" event
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=max(deadline - time.monotonic(), 0.0))
+            if self.stop.is_set():
+                break
+        return 0 if self.stop.is_set() else status
+
+    def close(self) -> None:
+        """Stop whatever is still running: the world, the robots, then the router; kill what lingers."""
+        if self.world is not None and self.world.poll() is None:
+            _stop(self.world, "world", grace=WORLD_GRACE)
+        for proc in self.robots.values():
+            if proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGINT)
+        for rid, proc in self.robots.items():
+            _stop(proc, f"robot {rid}")
+        if self.recorder is not None:  # it leaves on "finished"; SIGINT makes it close the file all the same
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.recorder.wait(timeout=0 if self.stop.is_set() else STOP_GRACE)
+            _stop(self.recorder, "recorder", grace=WORLD_GRACE)
+        if self.router is not None:
+            _stop(self.router, "router")
+        if self.pgid:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.pgid, signal.SIGKILL)  # anything of the group still there (nothing, normally)
+
+
+def _child_environment() -> dict[str, str]:
+    """Ours, minus the zenoh settings of the environment: a run is self-contained on 127.0.0.1 (a FALLIN_LISTEN
+    meant for one process would have them all listen on one port, a FALLIN_MODE=peer would bypass the router)."""
+    settings = {ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG}
+    return {**{k: v for k, v in os.environ.items() if k not in settings}, "PYTHONUNBUFFERED": "1"}
+
+
+def _pump(stream, lines: queue.Queue) -> None:
+    """Read the router's stdout (its ready line) into `lines`; None at EOF."""
+    with stream:
+        for line in stream:
+            lines.put(line.decode("utf-8", "replace"))
+    lines.put(None)
+
+
+def _forward_lines(stream, ready: threading.Event) -> None:
+    """Copy the recorder's stderr to ours, line by line; set `ready` on its ready line (and at EOF)."""
+    with stream:
+        for line in stream:
+            text = line.decode("utf-8", "replace")
+            sys.stderr.write(text)
+            sys.stderr.flush()
+            if text.startswith("fallin record: ready"):
+                ready.set()
+    ready.set()
+
+
+def _stop(proc: subprocess.Popen, what: str, grace: float = STOP_GRACE) -> int:
+    """SIGINT `proc` (if it runs), wait `grace` seconds, SIGKILL it if it is still there. Its exit status."""
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout=grace)
+    except subprocess.TimeoutExpired:
+        say(f"{what} (pid {proc.pid}) ignored SIGINT for {grace:g} s: killed")
+        proc.kill()
+        return proc.wait()
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        scenario = scenario_from_args(args)
+        name = check_run(args.run) if args.run is not None else fresh_run_name()
+    except (scenarios.ScenarioError, WireError) as error:
+        say(str(error))
+        return 2
+    with stop_on_signals() as stop:
+        orchestra = Orchestra(args, scenario, name, stop)
+        try:
+            status = orchestra.play()
+        finally:
+            orchestra.close()
+        interrupted = stop.is_set()
+    for rid, proc in orchestra.robots.items():
+        if proc.returncode not in (0, None) and not interrupted:
+            say(f"robot {rid} exited with status {proc.returncode}")
+    return 0 if interrupted else status
