@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # subcommand -> (module, one-line help)
@@ -16,7 +17,16 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("tools.sim", "run a scenario: world and every controller in one process"),
     "scenarios": ("tools.scenarios_cmd", "list the built-in scenarios"),
     "router": ("tools.router", "run the zenoh router every fallin process connects to"),
+    "world": ("tools.world_cmd", "run the world of a distributed run (robots join over zenoh)"),
+    "robot": ("tools.robot_cmd", "run one robot of a distributed run"),
+    "run": ("tools.run", "a whole distributed run: router, world and one process per robot"),
     "bench-pingpong": ("tools.bench_pingpong", "zenoh round-trip benchmark: router + ping + pong processes"),
+    "record": ("tools.record_cmd", "record a run's zenoh traffic into an MCAP file"),
+    "info": ("tools.info_cmd", "summarize an MCAP recording: channels, counts, rates, metadata"),
+    "replay": ("tools.replay_cmd", "republish an MCAP recording with its original pacing"),
+    "analyze": ("tools.analyze_cmd", "analyze recorded runs: sorted, convergence, paths; the paper's Fig. 4 plots"),
+    "bench-record": ("tools.bench_record", "recorder throughput benchmark: router + recorder + publisher processes"),
+    "acl": ("tools.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
 }
 
 
@@ -50,6 +60,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.handler(args))
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # The reader went away (`fallin ... | head`): stop quietly, as the Python docs advise.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

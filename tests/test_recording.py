@@ -1,0 +1,483 @@
+"""The MCAP recorder: `fallin record` as its own process against real publishers, and tools/recording.py.
+
+Every zenoh test runs real processes (a router, the recorder, a publisher: `python -m tools.bench_record publish`,
+which puts wire-encoded messages of a run with timestamps and CongestionControl.BLOCK) over 127.0.0.1 on free
+ports, and reads the files back with mcap's own reader. Waits are on lines and process exits, never sleeps: the
+publisher ends with a "finished" event, on which the recorder finalizes and exits by itself.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import queue
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+import zenoh
+import zenoh_helpers
+from mcap.reader import make_reader
+from mcap.writer import Writer
+from zenoh_helpers import REPO_ROOT, Child, expect_line, free_port, kill, start_role, start_router, stop
+
+from agents import wire
+from agents.wire import Keys, WorldState
+from tools import bench_record, cli, record_cmd, recording
+from tools.recording import Recorder, Recording, foxglove_scene_schema, scene_update
+
+TIMEOUT = 30.0
+
+
+# --- helpers shared with test_mcap_tools ---------------------------------------------------------------------
+
+
+class Merged(Child):
+    """A `Child` whose stderr is merged into its stdout, so `expect_line` also sees stderr lines (the recorder
+    prints its ready line on stderr)."""
+
+    def __init__(self, argv: list[str]) -> None:
+        subprocess.Popen.__init__(
+            self,
+            [sys.executable, *argv],
+            cwd=REPO_ROOT,
+            env=zenoh_helpers._child_env(),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        self.lines: queue.Queue[str | None] = queue.Queue()
+        self.output: list[str] = []
+        threading.Thread(target=zenoh_helpers._pump, args=(self.stdout, self.lines), daemon=True).start()
+
+    def rest(self, timeout: float = TIMEOUT) -> list[str]:
+        """Every line up to EOF (the process must be ending)."""
+        while True:
+            line = self.lines.get(timeout=timeout)
+            if line is None:
+                self.lines.put(None)
+                return self.output
+            self.output.append(line)
+
+
+def endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def start_recorder(port: int, path: Path, run: str, *extra: str) -> Merged:
+    proc = Merged(["-m", "tools.cli", "record", str(path), "--run", run, "--connect", endpoint(port), *extra])
+    try:
+        expect_line(proc, "fallin record: ready", TIMEOUT)
+    except BaseException:
+        stop(proc)
+        raise
+    return proc
+
+
+def start_publisher(port: int, run: str, *extra: str) -> Merged:
+    proc = Merged(["-m", "tools.bench_record", "publish", "--run", run, "--connect", endpoint(port), *extra])
+    try:
+        expect_line(proc, "ready", TIMEOUT)
+    except BaseException:
+        stop(proc)
+        raise
+    return proc
+
+
+def sent_report(proc: Merged) -> dict:
+    return json.loads(expect_line(proc, "sent ", TIMEOUT)[len("sent ") :])
+
+
+def fallin(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """`python -m tools.cli ARGS` to completion."""
+    return subprocess.run(
+        [sys.executable, "-m", "tools.cli", *args],
+        cwd=REPO_ROOT,
+        env=zenoh_helpers._child_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+def expected_traffic(run: str, robots: int, ticks: int, finish: bool) -> dict[str, list[bytes]]:
+    """What `bench_record publish` sends, by key, in order."""
+    out: dict[str, list[bytes]] = {}
+    tmpl = bench_record.templates(run, robots)
+    for tick in range(ticks):
+        for key, payload in bench_record.tick_messages(tmpl, tick):
+            out.setdefault(key, []).append(payload)
+    if finish:
+        out[Keys(run).world_events] = [bench_record.finished_event(ticks)]
+    return out
+
+
+def read_by_topic(path: Path) -> tuple[dict[str, list], dict[int, object], dict[int, object], list]:
+    """Messages by topic (file order), channels, schemas and metadata records, with mcap's reader."""
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        by_topic: dict[str, list] = {}
+        channels, schemas = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            by_topic.setdefault(channel.topic, []).append(message)
+            channels[channel.id] = channel
+            if schema is not None:
+                schemas[schema.id] = schema
+        metadata = list(reader.iter_metadata())
+    return by_topic, channels, schemas, metadata
+
+
+def merged_metadata(records) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for record in records:
+        if record.name == "fallin":
+            out.update(record.metadata)
+    return out
+
+
+@pytest.fixture(scope="module")
+def router_port():
+    port = free_port()
+    proc = start_router(port)
+    try:
+        yield port
+    finally:
+        assert stop(proc) == 0
+
+
+# --- the recorder process ------------------------------------------------------------------------------------
+
+
+def test_recorder_writes_every_message_byte_for_byte(router_port, tmp_path):
+    run, robots, ticks = "rec-complete", 4, 40
+    out = tmp_path / "complete.mcap"
+    recorder = start_recorder(router_port, out, run, "--metadata", "scenario=paper-a", "--metadata", "operator=ci")
+    publisher = start_publisher(router_port, run, "--robots", str(robots), "--ticks", str(ticks), "--tick-rate",
+                                "0", "--finish", "--token")  # fmt: skip
+    try:
+        sent = sent_report(publisher)
+        assert recorder.wait(timeout=TIMEOUT) == 0, recorder.output  # the "finished" event ended it
+        lines = recorder.rest()
+    finally:
+        stop(publisher)
+        stop(recorder)
+    expected = expected_traffic(run, robots, ticks, finish=True)
+    assert sent["counts"] == {key: len(v) for key, v in expected.items()}
+
+    by_topic, _, _, metadata = read_by_topic(out)
+    keys = Keys(run)
+    wire_topics = {t for t in by_topic if keys.channel_kind(t) is not None}
+    assert wire_topics == set(expected)
+    for key, payloads in expected.items():  # every message, byte for byte, in order per channel
+        assert [m.data for m in by_topic[key]] == payloads, key
+
+    with open(out, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics.message_count == sum(len(v) for v in by_topic.values())
+    for channel in summary.channels.values():
+        schema = summary.schemas.get(channel.schema_id)
+        kind = keys.channel_kind(channel.topic)
+        if kind is not None:
+            assert channel.message_encoding == "json"
+            assert schema.encoding == "jsonschema" and schema.data == wire.schema_bytes(kind)
+            assert schema.name == wire.SCHEMAS[kind]["title"]
+
+    # log time = receipt, publish time = the sender's timestamp (sent before received, same host clock)
+    messages = [m for topic in wire_topics for m in by_topic[topic]]
+    assert all(m.publish_time != m.log_time for m in messages)
+    assert all(-5_000_000 <= m.log_time - m.publish_time <= 5_000_000_000 for m in messages)
+    per_channel = sorted(messages, key=lambda m: (m.channel_id, m.sequence))
+    assert all(a.log_time <= b.log_time for a, b in itertools.pairwise(per_channel) if a.channel_id == b.channel_id)
+
+    # the derived Foxglove scene, one per world state, with Foxglove's own schema
+    scenes = by_topic[recording.scene_topic(run)]
+    assert len(scenes) == len(expected[keys.world_state])
+    scene_channel = next(c for c in summary.channels.values() if c.topic == recording.scene_topic(run))
+    scene_schema = summary.schemas[scene_channel.schema_id]
+    assert (scene_schema.name, scene_schema.encoding) == ("foxglove.SceneUpdate", "jsonschema")
+    assert scene_schema.data == foxglove_scene_schema()
+    first = json.loads(scenes[0].data)
+    assert [e["id"] for e in first["entities"]] == [f"robot/{i}" for i in range(1, robots + 1)]
+    assert first["entities"][0]["cubes"][0]["size"] == {"x": 0.44, "y": 0.38, "z": recording.ROBOT_BOX[2]}
+    assert first["entities"][0]["texts"][0]["text"] == "1" and first["entities"][0]["frame_id"] == "world"
+
+    # the publisher's liveliness token
+    alive = [json.loads(m.data) for m in by_topic[recording.alive_topic(run)]]
+    assert {"key": keys.alive_world, "kind": "put"} in alive
+
+    meta = merged_metadata(metadata)
+    assert meta["run"] == run and meta["clock"] == "wall" and meta["operator"] == "ci"
+    assert meta["scenario"] == "paper-a"  # the command line wins over what the run said ("bench")
+    assert meta["profile"] == "bench" and meta["seed"] == "1"  # learnt from the "finished" summary
+    assert meta["ended"] == "finished" and meta["missed"] == "0"
+    assert meta["zenoh_version"] and meta["mcap_version"] and meta["fallin_version"]
+    assert "record" in meta["command_line"]
+
+    # the recorder's own report, and `fallin info`, count what the publisher sent
+    assert "missed 0" in lines
+    for key, payloads in expected.items():
+        assert f"{len(payloads):10d}  {key}" in lines
+    info = fallin("info", str(out), "--json")
+    assert info.returncode == 0, info.stderr
+    report = json.loads(info.stdout)
+    assert report["finalized"] and report["complete"] and report["status"] == "finalized"
+    counts = {c["topic"]: c["count"] for c in report["channels"]}
+    assert {key: counts[key] for key in expected} == sent["counts"]
+    assert all(c["schema_encoding"] == "jsonschema" for c in report["channels"])
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_finalizes_the_file(router_port, tmp_path, sig):
+    run = f"rec-signal-{int(sig)}"
+    out = tmp_path / "signal.mcap"
+    holder = start_role("token", router_port, "--key", Keys(run).alive_robot(7))  # alive before the recorder
+    recorder = start_recorder(router_port, out, run)
+    publisher = start_publisher(router_port, run, "--robots", "3", "--ticks", "10", "--tick-rate", "0")
+    try:
+        sent_report(publisher)
+        assert stop(recorder, sig=sig) == 0
+        lines = recorder.rest()
+    finally:
+        stop(publisher)
+        stop(recorder)
+        stop(holder)
+    with open(out, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    by_topic, _, _, metadata = read_by_topic(out)
+    expected = expected_traffic(run, 3, 10, finish=False)
+    for key, got in by_topic.items():
+        if key in expected:  # what arrived before the signal, in order
+            assert [m.data for m in got] == expected[key][: len(got)]
+    assert merged_metadata(metadata)["ended"] == "stopped"
+    alive = [json.loads(m.data) for m in by_topic[recording.alive_topic(run)]]
+    assert alive[0] == {"key": Keys(run).alive_robot(7), "kind": "put"}  # from the liveliness history
+    assert any(line.startswith("recorded ") for line in lines)
+    info = fallin("info", str(out))
+    assert info.returncode == 0 and "status    finalized" in info.stdout
+
+
+def test_sigkill_leaves_a_readable_prefix(router_port, tmp_path):
+    run, robots, ticks, rate = "rec-kill", 4, 60, 20.0  # 3 s of traffic; chunks close every 0.5 s
+    out = tmp_path / "killed.mcap"
+    recorder = start_recorder(router_port, out, run)
+    publisher = start_publisher(router_port, run, "--robots", str(robots), "--ticks", str(ticks), "--tick-rate",
+                                str(rate))  # fmt: skip
+    try:
+        sent = sent_report(publisher)
+        kill(recorder)
+    finally:
+        stop(publisher)
+        stop(recorder)
+    readable = Recording(out)
+    assert not readable.finalized
+    got: dict[str, list[bytes]] = {}
+    for channel, message in readable.messages():
+        got.setdefault(channel.topic, []).append(message.data)
+    assert readable.incomplete
+    expected = expected_traffic(run, robots, ticks, finish=False)
+    n_wire = 0
+    for key, payloads in got.items():
+        if key in expected:
+            assert payloads == expected[key][: len(payloads)], key  # a prefix of what was sent
+            n_wire += len(payloads)
+    per_tick = sent["messages"] / ticks
+    assert n_wire >= per_tick * rate * 1.0, "more than ~2 s of data lost to the kill"  # 3 s sent, >= 1 s kept
+
+    total = sum(len(v) for v in got.values())
+    info = fallin("info", str(out))
+    assert info.returncode == 0, info.stderr
+    assert f"incomplete (not finalized): {total} messages readable" in info.stdout
+    info_json = json.loads(fallin("info", str(out), "--json").stdout)
+    assert info_json["finalized"] is False and info_json["messages"] == total
+    analysis = fallin("analyze", str(out))
+    assert analysis.returncode in (0, 1), analysis.stderr
+    assert "incomplete (not finalized)" in analysis.stdout and "Traceback" not in analysis.stderr
+
+
+def test_throughput_64_robots_at_10_ticks_per_second_without_loss(router_port, tmp_path):
+    """64 observations (~5 KiB), 64 commands, 64 statuses and one world state (~6 KiB) per tick, 10 ticks/s for
+    3 s: every message recorded."""
+    row = bench_record.trial(endpoint(router_port), tmp_path, robots=64, tick_rate=10.0, ticks=30)
+    assert row["sent"] == 30 * (3 * 64 + 1)
+    assert row["lost"] == 0 and row["missed"] == 0 and row["recorded"] == row["sent"], row
+    assert row["rate"] >= 0.95 * row["target"] and row["finalized"], row
+
+
+def test_record_refuses_bad_arguments(tmp_path, capsys):
+    existing = tmp_path / "taken.mcap"
+    existing.write_bytes(b"precious")
+    cases = [
+        (["record", str(tmp_path / "a.mcap"), "--run", "no/slashes"], "run name"),
+        (["record", str(existing), "--run", "r"], "exists (pass --force"),
+        (["record", str(tmp_path), "--run", "r"], "is a directory"),
+        (["record", str(tmp_path / "a.mcap"), "--run", "r", "--metadata", "novalue"], "KEY=VALUE"),
+        (["record", str(tmp_path / "a.mcap"), "--run", "r", "--queue", "0"], "--queue"),
+    ]
+    for argv, message in cases:
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("fallin record: ") and message in err and err.count("\n") == 1, err
+    assert existing.read_bytes() == b"precious"
+
+
+class _FakeSample:
+    def __init__(self, key: str, payload: bytes) -> None:
+        self.key_expr, self.kind, self.timestamp = key, zenoh.SampleKind.PUT, None
+        self.payload = type("Payload", (), {"to_bytes": lambda _self: payload})()
+
+
+def test_a_full_queue_counts_what_it_drops():
+    """The zenoh callback never blocks: once the writer's queue is full, samples are counted as missed."""
+    session = record_cmd._Session(recorder=None, keys=Keys("q"), capacity=2, stop=threading.Event())
+    for i in range(5):
+        session.on_sample(_FakeSample("fallin/q/world/state", b"%d" % i))
+    assert session.missed == 3 and session.queue.qsize() == 2
+    _, key, payload, received, sent = session.queue.get_nowait()
+    assert (key, payload, sent) == ("fallin/q/world/state", b"0", None) and received > 0
+
+
+# --- tools/recording.py in-process ---------------------------------------------------------------------------
+
+
+def _conforms(value, schema, path="$") -> list[str]:
+    """Where `value` breaks the parts of JSON Schema Foxglove's schemas use (type, properties, items, oneOf
+    consts, minimum/maximum); extra properties are errors (Foxglove would ignore them silently)."""
+    problems = []
+    kind = schema.get("type")
+    types = {"object": dict, "array": list, "string": str, "boolean": bool, "integer": int, "number": (int, float)}
+    if (kind and not isinstance(value, types[kind])) or (kind in ("integer", "number") and isinstance(value, bool)):
+        return [f"{path}: {type(value).__name__} is not {kind}"]
+    if "minimum" in schema and value < schema["minimum"]:
+        problems.append(f"{path}: below minimum")
+    if "maximum" in schema and value > schema["maximum"]:
+        problems.append(f"{path}: above maximum")
+    if "oneOf" in schema and not any(option.get("const") == value for option in schema["oneOf"]):
+        problems.append(f"{path}: not one of the consts")
+    if kind == "object":
+        for key, item in value.items():
+            if key not in schema.get("properties", {}):
+                problems.append(f"{path}.{key}: not in the schema")
+            else:
+                problems += _conforms(item, schema["properties"][key], f"{path}.{key}")
+    if kind == "array":
+        for i, item in enumerate(value):
+            problems += _conforms(item, schema["items"], f"{path}[{i}]")
+    return problems
+
+
+def test_foxglove_schema_is_foxgloves_scene_update():
+    schema = json.loads(foxglove_scene_schema())
+    assert schema["title"] == "foxglove.SceneUpdate" and "foxglove" in schema["$comment"]
+    entity = schema["properties"]["entities"]["items"]
+    assert entity["title"] == "foxglove.SceneEntity"
+    assert entity["properties"]["cubes"]["items"]["title"] == "foxglove.CubePrimitive"
+    assert entity["properties"]["texts"]["items"]["title"] == "foxglove.TextPrimitive"
+
+
+def test_scene_update_conforms_to_the_foxglove_schema():
+    state = WorldState(
+        tick=3,
+        t=0.3,
+        robots=(
+            wire.RobotTruth(1, 1.5, -0.25, math.pi / 2, 0.1, 0.0, 0.0),
+            wire.RobotTruth(2, 3.0, 0.5, -1.0, 0.0, 0.2, 0.1, active=False),
+        ),
+    )
+    update = json.loads(scene_update(state, 1_500_000_123))
+    assert _conforms(update, json.loads(foxglove_scene_schema())) == []
+    first = update["entities"][0]
+    assert first["timestamp"] == {"sec": 1, "nsec": 500_000_123}
+    assert first["cubes"][0]["pose"]["position"]["x"] == 1.5
+    quat = first["cubes"][0]["pose"]["orientation"]
+    assert math.isclose(2 * math.atan2(quat["z"], quat["w"]), math.pi / 2)
+    assert [e["texts"][0]["text"] for e in update["entities"]] == ["1", "2"]
+
+
+def _small_recording(path: Path, flush_interval: float = 0.5) -> list[tuple[str, bytes]]:
+    """A file of 40 ticks of 2-robot traffic plus a key that is no wire channel; returns what went in."""
+    run = "unit"
+    written = []
+    meta = recording.run_metadata(run, "sim", scenario="paper-a", seed=7, argv=["test"])
+    with Recorder(path, run, meta, overwrite=True, flush_interval=flush_interval) as rec:
+        tmpl = bench_record.templates(run, 2)
+        for tick in range(40):
+            for key, payload in bench_record.tick_messages(tmpl, tick):
+                rec.write(key, payload, log_time=tick * 100_000_000 + 1)
+                written.append((key, payload))
+        rec.write("fallin/unit/notes", b"free text", log_time=4_000_000_001)
+        written.append(("fallin/unit/notes", b"free text"))
+        rec.write_alive(Keys(run).alive_robot(1), "delete", 4_000_000_002)
+    return written
+
+
+def test_recorder_layout_in_process(tmp_path):
+    out = tmp_path / "unit.mcap"
+    written = _small_recording(out)
+    by_topic, channels, schemas, metadata = read_by_topic(out)
+    got = [(c.topic, m.data) for c, m in Recording(out).messages() if c.topic in {k for k, _ in written}]
+    assert got == written
+    notes = next(c for c in channels.values() if c.topic == "fallin/unit/notes")
+    assert notes.schema_id == 0  # no wire channel: recorded as it came, without a schema
+    assert json.loads(by_topic["fallin/unit/alive"][0].data) == {"key": "fallin/unit/alive/robot/1", "kind": "delete"}
+    alive_schema = next(s for s in schemas.values() if s.name == "fallin.alive")
+    assert json.loads(alive_schema.data) == recording.ALIVE_SCHEMA
+    assert merged_metadata(metadata)["seed"] == "7"
+    assert all(m.publish_time == m.log_time for ms in by_topic.values() for m in ms)  # none given: the log time
+    with pytest.raises(FileExistsError):
+        Recorder(out, "unit", {})
+
+
+def test_every_truncation_reads_as_a_prefix(tmp_path):
+    """Cut a many-chunk file anywhere: the reader yields a prefix of what was written and never raises."""
+    full = tmp_path / "full.mcap"
+    _small_recording(full, flush_interval=0.0)  # a chunk per message
+    data = full.read_bytes()
+    everything = [(c.topic, m.data) for c, m in Recording(full).messages()]
+    cut = tmp_path / "cut.mcap"
+    step = max(len(data) // 300, 1)
+    for size in [*range(8, len(data), step), len(data) - 1]:
+        cut.write_bytes(data[:size])
+        try:
+            readable = Recording(cut)
+            got = [(c.topic, m.data) for c, m in readable.messages()]
+            overview = readable.overview()
+        except recording.RecordingError as exc:  # nothing of a fallin recording left: said in one line
+            assert "\n" not in str(exc)
+            continue
+        assert got == everything[: len(got)], size
+        assert not readable.finalized and readable.incomplete
+        assert recording.status_line(overview) == f"incomplete (not finalized): {len(got)} messages readable"
+
+
+def test_foreign_mcap_is_no_fallin_recording(tmp_path):
+    out = tmp_path / "foreign.mcap"
+    with open(out, "wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        schema = writer.register_schema("Image", "jsonschema", b"{}")
+        channel = writer.register_channel("/camera", "json", schema)
+        writer.add_message(channel, log_time=1, data=b"{}", publish_time=1)
+        writer.finish()
+    with pytest.raises(recording.RecordingError, match="no fallin channels"):
+        Recording(out).overview()
+
+
+def test_generated_traffic_is_valid_wire_messages():
+    tmpl = bench_record.templates("gen", 5)
+    for key, payload in bench_record.tick_messages(tmpl, 17):
+        message = wire.decode(payload)
+        assert message.tick == 17
+        if hasattr(message, "t"):
+            assert message.t == round(17 * bench_record.TICK, 9)
+        assert Keys("gen").channel_kind(key) == wire.type_name(message)
+    obs = dict(bench_record.tick_messages(bench_record.templates("gen", 64), 0))
+    assert 4000 <= len(obs[Keys("gen").obs(1)]) <= 6500  # a 64-robot observation is ~5 KiB
+    assert 5000 <= len(obs[Keys("gen").world_state]) <= 8000
