@@ -240,8 +240,8 @@ def integrate(
 
     b0: the n >= 1 values to sort. a0: the off-diagonal, a scalar (broadcast to n-1 entries) or n-1 values, or
     n values of which the last is ignored (the paper's Fig. 2 lists n of them; H has only n-1). integrator:
-    "euler" (the paper's forward Euler), "qr" (exact, spectrum-preserving) or "ab2" (second order). A diverging Euler run (dt too
-    large) returns non-finite values rather than raising.
+    "euler" (the paper's forward Euler), "qr" (exact, spectrum-preserving) or "ab2" (second order). A diverging
+    Euler run (dt too large) returns non-finite values rather than raising.
     """
     b = _as_b(b0)
     a = _as_a(a0, b.size)
