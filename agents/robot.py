@@ -156,7 +156,7 @@ class RobotProcess:
         keys, session = self.keys, self.session
         block = zenoh.CongestionControl.BLOCK
         cmd_pub = session.declare_publisher(keys.cmd(self.robot), congestion_control=block)
-        status_pub = session.declare_publisher(keys.status(self.robot), congestion_control=zenoh.CongestionControl.DROP)
+        status_pub = session.declare_publisher(keys.status(self.robot), congestion_control=block)
         declared = [
             session.declare_subscriber(keys.obs(self.robot), zenoh.handlers.Callback(self._on_obs)),
             session.declare_subscriber(keys.world_events, zenoh.handlers.Callback(self._on_event)),
@@ -185,8 +185,8 @@ class RobotProcess:
                 if kind == "obs":
                     out = self._handle(payload)
                     if out is not None:
-                        cmd_pub.put(out[0])
-                        status_pub.put(out[1])
+                        cmd_pub.put(out[0], timestamp=session.new_timestamp())
+                        status_pub.put(out[1], timestamp=session.new_timestamp())
                         self.steps += 1
                 gone = self._world_gone_for()
                 if gone > WORLD_GRACE:

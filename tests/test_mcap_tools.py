@@ -7,7 +7,6 @@ a live `fallin robot` and checks that it answers with the recorded commands, byt
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import struct
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from mcap.reader import make_reader
 from test_recording import (
     TIMEOUT,
     Merged,
@@ -378,8 +378,6 @@ def test_open_loop_robot_reproduces_recorded_commands(router_port, lifelike_file
     """The recipe: replay one robot's recorded observations into a live `fallin robot` of the same id and seed
     (claiming from a stand-in world that answers with the recording's seed and parameters) and compare the
     commands it publishes with the recorded ones."""
-    if importlib.util.find_spec("agents.robot") is None:
-        pytest.skip("agents/robot.py does not exist yet: no `fallin robot` to drive open loop")
     path, report = lifelike_file
     robot, run = 2, "openloop"
     meta = Recording(path).overview().metadata
@@ -422,8 +420,6 @@ def test_open_loop_robot_reproduces_recorded_commands(router_port, lifelike_file
 def test_recording_a_live_world_and_robots(router_port, tmp_path):
     """`fallin world` + four `fallin robot` processes, recorded by `fallin record`; lockstep, so the recorded
     states are those of `fallin sim`."""
-    if importlib.util.find_spec("world.server") is None or importlib.util.find_spec("agents.robot") is None:
-        pytest.skip("world/server.py or agents/robot.py does not exist yet")
     run = "live"
     out = tmp_path / "live.mcap"
     common = ["--scenario", "paper-a", "--profile", "ideal", "--max-time", "1"]
@@ -452,11 +448,6 @@ def test_recording_a_live_world_and_robots(router_port, tmp_path):
 
 
 def test_recording_a_fallin_run(tmp_path):
-    if importlib.util.find_spec("tools.run") is None:
-        pytest.skip("tools/run.py does not exist yet: no `fallin run` to record")
-    if "--record" not in _subcommand_help("run"):
-        pytest.skip("`fallin run` has no --record yet (it would start `fallin record OUT --run NAME --connect "
-                    "ENDPOINT` on its own router)")  # fmt: skip
     out = tmp_path / "run.mcap"
     done = fallin("run", "--scenario", "paper-a", "--profile", "ideal", "--max-time", "1", "--record", str(out),
                   "--run", "fullrun", "--json", timeout=180)  # fmt: skip
@@ -467,8 +458,10 @@ def test_recording_a_fallin_run(tmp_path):
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert analysis["ticks"] == summary["ticks"] and analysis["convergence_source"] == "finished"
     assert merged_metadata(read_by_topic(out)[3])["run"] == "fullrun"
+    # Publish times are the senders' zenoh timestamps, taken before the recorder received the message.
+    with out.open("rb") as stream:
+        times = [(message.publish_time, message.log_time) for _, _, message in make_reader(stream).iter_messages()]
+    assert times and all(publish <= log + 5_000_000 for publish, log in times)
+    assert sum(publish != log for publish, log in times) > 0.9 * len(times)
 
 
-def _subcommand_help(name: str) -> str:
-    done = fallin(name, "--help", timeout=60)
-    return done.stdout

@@ -285,7 +285,7 @@ class WorldServer:
     def _event(self, kind: str, robot: int | None = None, detail: dict[str, Any] | None = None) -> None:
         world = self.loop.world
         event = Event(kind=kind, tick=world.tick, t=world.t, robot=robot, detail=json_safe(detail or {}))
-        self._events.put(encode(event))
+        self._events.put(encode(event), timestamp=self.session.new_timestamp())
 
     def _apply_transitions(self) -> None:
         """Make the world's active set follow the robots' tokens, in the order they came and went (called on the
@@ -343,10 +343,10 @@ class WorldServer:
         payloads = [(rid, encode(observations[rid])) for rid in robots]  # encode first: then the puts go out together
         for rid, payload in payloads:
             self._put_ns[rid] = time.perf_counter_ns()
-            self._obs_pub[rid].put(payload)
+            self._obs_pub[rid].put(payload, timestamp=self.session.new_timestamp())
 
     def _publish_state(self, state: WorldState) -> None:
-        self._state_pub.put(encode(state))
+        self._state_pub.put(encode(state), timestamp=self.session.new_timestamp())
 
     def _tick_lockstep(self) -> bool:
         """One lockstep tick; False when the run must end (stopped, or no robot came back)."""
