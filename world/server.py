@@ -35,6 +35,7 @@ import sys
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -368,20 +369,7 @@ class WorldServer:
         self._publish_observations(active)
         deadline = time.monotonic() + self.options.command_timeout
         with self._cond:
-            while True:
-                if self._expected <= self._pending.keys() or self.stop.is_set():
-                    break
-                if self._transitions:  # a robot lost now is no longer waited for; one joining drives from next tick
-                    self._cond.release()
-                    try:
-                        self._apply_transitions()
-                    finally:
-                        self._cond.acquire()
-                    continue
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                self._cond.wait(remaining)
+            self._wait_locked(lambda: self._expected <= self._pending.keys(), deadline)
             if self.stop.is_set():
                 self._collecting = None
                 return False
@@ -400,6 +388,22 @@ class WorldServer:
         self._publish_state(self.loop.step(ordered))
         return True
 
+    def _wait_locked(self, done: Callable[[], bool], deadline: float) -> None:
+        """With `_cond` held: wait until `done()`, a stop, or `deadline` (monotonic), applying liveliness changes
+        as they come (a robot lost now is no longer waited for; one that joins is driven from the next tick)."""
+        while not (done() or self.stop.is_set()):
+            if self._transitions:
+                self._cond.release()
+                try:
+                    self._apply_transitions()
+                finally:
+                    self._cond.acquire()
+                continue
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            self._cond.wait(remaining)
+
     def _run_realtime(self) -> None:
         world = self.loop.world
         period = self.scenario.profile.world.tick / self.options.rate
@@ -410,18 +414,7 @@ class WorldServer:
             self._publish_observations([rid for rid in self.ids if world.is_active(rid)])
             due = start + (done + 1) * period
             with self._cond:
-                while not self.stop.is_set():
-                    if self._transitions:
-                        self._cond.release()
-                        try:
-                            self._apply_transitions()
-                        finally:
-                            self._cond.acquire()
-                        continue
-                    remaining = due - time.monotonic()
-                    if remaining <= 0:
-                        break
-                    self._cond.wait(remaining)
+                self._wait_locked(lambda: False, due)
                 if self.stop.is_set():
                     return
                 now = time.monotonic()
