@@ -169,10 +169,16 @@ def test_router_bad_config_exits_2(tmp_path, capsys):
 def test_stop_on_signals_sets_the_event_and_restores_handlers():
     before = signal.getsignal(signal.SIGTERM)
     with stop_on_signals() as stopped:
-        assert not stopped.is_set()
-        os.kill(os.getpid(), signal.SIGTERM)
-        assert stopped.wait(TIMEOUT)
-    assert signal.getsignal(signal.SIGTERM) is before
+        pass
+    assert not stopped.is_set() and signal.getsignal(signal.SIGTERM) is before
+    try:
+        with stop_on_signals() as stopped:
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert stopped.wait(TIMEOUT)
+        # Stopping: a repeated signal on the way out is ignored rather than killing the process.
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGTERM, before)
 
 
 # --- real processes ------------------------------------------------------------------------------------------

@@ -286,8 +286,12 @@ def _orchestrate(args: argparse.Namespace) -> int:
             status = 1
         finally:
             interrupted = stop.is_set()
+            with lock:
+                started_now = list(started)
+                started.clear()  # the forwarder, woken below, has nothing left to signal: _stop does it once
             stop.set()
             forwarder.join()
+            started.extend(started_now)
             for name, proc in reversed(started):  # ping, pong, then the router
                 code = _stop(proc)
                 if code != 0 and not interrupted:

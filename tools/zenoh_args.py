@@ -278,7 +278,9 @@ def stop_on_signals(signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) ->
     finally:
         signal.set_wakeup_fd(previous_fd)
         for signum, handler in previous.items():
-            signal.signal(signum, handler)
+            # Once stopping, a repeated stop signal (a parent that signals the group and then the process) must
+            # not turn a clean exit into death by KeyboardInterrupt: keep ignoring it on the way out.
+            signal.signal(signum, signal.SIG_IGN if stop.is_set() else handler)
         with contextlib.suppress(OSError):
             writer.send(b"\0")
         watcher.join(timeout=5)
