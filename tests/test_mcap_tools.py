@@ -457,7 +457,17 @@ def test_recording_a_fallin_run(tmp_path):
     (analysis,) = json.loads(fallin("analyze", str(out), "--json").stdout)["runs"]
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert analysis["ticks"] == summary["ticks"] and analysis["convergence_source"] == "finished"
-    assert merged_metadata(read_by_topic(out)[3])["run"] == "fullrun"
+    by_topic, _, _, metadata = read_by_topic(out)
+    assert merged_metadata(metadata)["run"] == "fullrun"
+    # Everything the world and the robots published is there, in order: one observation, command and status
+    # per robot per tick, one world state per tick, and the run's events.
+    keys, ticks = Keys("fullrun"), summary["ticks"]
+    for rid in range(1, 5):
+        for key, kind in ((keys.obs(rid), Observation), (keys.cmd(rid), Command), (keys.status(rid), Status)):
+            assert [wire.decode(m.data, kind).tick for m in by_topic[key]] == list(range(ticks)), key
+    assert [wire.decode(m.data, WorldState).tick for m in by_topic[keys.world_state]] == list(range(1, ticks + 1))
+    kinds = [wire.decode(m.data, Event).kind for m in by_topic[keys.world_events]]
+    assert kinds[0] == "started" and kinds[-1] == "finished"
     # Publish times are the senders' zenoh timestamps, taken before the recorder received the message.
     with out.open("rb") as stream:
         times = [(message.publish_time, message.log_time) for _, _, message in make_reader(stream).iter_messages()]
