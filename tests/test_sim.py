@@ -62,10 +62,18 @@ def test_ideal_sorts_any_permutation_and_is_the_flow(n: int, seed: int) -> None:
     assert np.max(np.abs(ys[:, 1:] - scenario.y0 - yp_flow[:, 1:])) < 0.01
 
 
-@pytest.mark.parametrize(("n", "set_tolerance"), [(16, 0.02), (32, 0.2)])
-def test_ideal_sorts_large_teams(n: int, set_tolerance: float) -> None:
-    scenario = sc.load("random", robots=n, seed=1, profile="ideal")
-    check_ideal(simulate(scenario), scenario, set_tolerance)
+def test_ideal_sorts_sixteen_robots_at_the_default_tick() -> None:
+    scenario = sc.load("random", robots=16, seed=1, profile="ideal")
+    check_ideal(simulate(scenario), scenario, set_tolerance=0.02)
+
+
+def test_ideal_sorts_thirty_two_robots_and_keeps_their_positions_with_a_finer_tick() -> None:
+    # The AB2 error grows with n: at the default 5 ms tick 32 robots end 13 cm off their initial set; the
+    # error is O(tick^2), so at 2.5 ms they keep it to a few centimetres (3.0 cm measured).
+    layout = sc.load("random", robots=32, seed=1, profile="ideal")
+    robots = [{"id": r.id, "x": r.x} for r in layout.robots]
+    scenario = sc.from_dict({"name": "random-32", "profile": "ideal", "robots": robots, "world": {"tick": 0.0025}})
+    check_ideal(simulate(scenario), scenario, set_tolerance=0.05)
 
 
 @pytest.mark.parametrize("name", ["paper-a", "paper-i"])
