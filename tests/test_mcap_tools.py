@@ -26,7 +26,7 @@ from test_recording import (
     read_by_topic,
     start_recorder,
 )
-from zenoh_helpers import client_config, free_port, start_router, stop
+from zenoh_helpers import client_config, stop
 
 from agents import wire
 from agents.wire import ClaimReply, Command, Event, Keys, Observation, RobotTruth, Status, WorldState
@@ -37,16 +37,6 @@ ORIGINAL_GAPS_MS = [0, 5, 30, 80, 12, 50, 0, 3, 120, 20, 60, 7, 40, 90, 15, 25, 
 """Gaps between the messages of the synthetic source recording (ms), irregular on purpose; ~0.7 s in all."""
 PACING_TOLERANCE_S, PACING_TOLERANCE_REL = 0.020, 0.10
 """A replayed gap may differ from the recorded one (scaled by 1/rate) by 20 ms + 10 %."""
-
-
-@pytest.fixture(scope="module")
-def router_port():
-    port = free_port()
-    proc = start_router(port)
-    try:
-        yield port
-    finally:
-        assert stop(proc) == 0
 
 
 @pytest.fixture(scope="module")

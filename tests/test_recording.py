@@ -23,7 +23,7 @@ import zenoh
 import zenoh_helpers
 from mcap.reader import make_reader
 from mcap.writer import Writer
-from zenoh_helpers import REPO_ROOT, Child, expect_line, free_port, kill, start_role, start_router, stop
+from zenoh_helpers import REPO_ROOT, Child, expect_line, kill, start_role, stop
 
 from agents import wire
 from agents.wire import Keys, WorldState
@@ -140,16 +140,6 @@ def merged_metadata(records) -> dict[str, str]:
         if record.name == "fallin":
             out.update(record.metadata)
     return out
-
-
-@pytest.fixture(scope="module")
-def router_port():
-    port = free_port()
-    proc = start_router(port)
-    try:
-        yield port
-    finally:
-        assert stop(proc) == 0
 
 
 # --- the recorder process ------------------------------------------------------------------------------------

@@ -36,16 +36,6 @@ from tools.zenoh_args import (
 TIMEOUT = 10.0
 
 
-@pytest.fixture(scope="module")
-def router_port():
-    port = free_port()
-    proc = start_router(port)
-    try:
-        yield port
-    finally:
-        assert stop(proc) == 0
-
-
 @pytest.fixture(autouse=True)
 def clean_env(monkeypatch):
     for name in (ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG):
