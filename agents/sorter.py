@@ -128,14 +128,7 @@ def _check_run(dt: float, steps: int, integrator: str) -> tuple[float, int, Step
         raise ValueError(f"dt must be a real number, got {dt!r}") from exc
     if not math.isfinite(dt_value) or dt_value <= 0.0:
         raise ValueError(f"dt must be finite and > 0, got {dt!r}")
-    if isinstance(steps, bool):
-        raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
-    try:
-        steps_value = operator.index(steps)
-    except TypeError as exc:
-        raise ValueError(f"steps must be an integer >= 0, got {steps!r}") from exc
-    if steps_value < 0:
-        raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
+    steps_value = _check_count(steps, "steps", 0)
     if integrator == "euler":
         return dt_value, steps_value, _euler_step
     if integrator == "qr":
@@ -146,15 +139,20 @@ def _check_run(dt: float, steps: int, integrator: str) -> tuple[float, int, Step
 
 
 def _check_every(every: int) -> int:
-    if isinstance(every, bool):
-        raise ValueError(f"every must be an integer >= 1, got {every!r}")
+    return _check_count(every, "every", 1)
+
+
+def _check_count(value: int, name: str, minimum: int) -> int:
+    message = f"{name} must be an integer >= {minimum}, got {value!r}"
+    if isinstance(value, bool):
+        raise ValueError(message)
     try:
-        value = operator.index(every)
+        count = operator.index(value)
     except TypeError as exc:
-        raise ValueError(f"every must be an integer >= 1, got {every!r}") from exc
-    if value < 1:
-        raise ValueError(f"every must be an integer >= 1, got {every!r}")
-    return value
+        raise ValueError(message) from exc
+    if count < minimum:
+        raise ValueError(message)
+    return count
 
 
 # ------------------------------------------------------------------------------------------------ the flow
