@@ -32,14 +32,12 @@ DISPERSE = "disperse"
 FLOW = "flow"
 OCCLUDED = "occluded"
 AVOID = "avoid"
-STATES = (DISPERSE, FLOW, OCCLUDED, AVOID)
 
 # Roles, named in the sought ascending order.
 ALONE = "alone"
 FIRST = "first"
 LAST = "last"
 BETWEEN = "between"
-ROLES = (ALONE, FIRST, LAST, BETWEEN)
 
 
 @dataclass(frozen=True)

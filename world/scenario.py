@@ -113,12 +113,6 @@ class Scenario:
     def n(self) -> int:
         return len(self.robots)
 
-    def robot(self, robot_id: int) -> RobotSpec:
-        for spec in self.robots:
-            if spec.id == robot_id:
-                return spec
-        raise KeyError(robot_id)
-
 
 def ideal_profile() -> Profile:
     """The paper's "idealistic" run: holonomic points, no speed limit, no contacts, exact unoccluded sensing."""
