@@ -236,8 +236,11 @@ def _roles(argv: list[str]) -> int:
         elif args.role == "queryable":
 
             def on_query(query: zenoh.Query) -> None:
-                asked = query.payload.to_bytes() if query.payload is not None else b""
-                query.reply(query.key_expr, b"echo:" + asked + b":" + str(query.parameters).encode())
+                # `with`: the query is finalised (its "no more replies" sent) here, not whenever the garbage
+                # collector gets to the Query object, so the asker's get ends as soon as the reply is in.
+                with query:
+                    asked = query.payload.to_bytes() if query.payload is not None else b""
+                    query.reply(query.key_expr, b"echo:" + asked + b":" + str(query.parameters).encode())
 
             session.declare_queryable(args.key, on_query)
             print("ready", flush=True)
