@@ -34,6 +34,7 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
+from tools.children import expect, spawn, stop_group
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -205,56 +206,6 @@ def _zenoh_version() -> str:
         return "?"
 
 
-def _spawn(argv: list[str]) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        text=True,
-        start_new_session=True,  # own process group: a signal reaches it (and only it) as a whole
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-
-
-def _read_lines(proc: subprocess.Popen, lines: queue.Queue) -> None:
-    assert proc.stdout is not None
-    with proc.stdout:
-        for line in proc.stdout:
-            lines.put(line.rstrip("\n"))
-    lines.put(None)
-
-
-def _expect(proc: subprocess.Popen, prefix: str, timeout: float) -> tuple[str | None, queue.Queue]:
-    """Start reading `proc`'s stdout; return its first line starting with `prefix` (None: ended or timed out)."""
-    lines: queue.Queue[str | None] = queue.Queue()
-    threading.Thread(target=_read_lines, args=(proc, lines), daemon=True).start()
-    deadline = time.monotonic() + timeout
-    while (remaining := deadline - time.monotonic()) > 0:
-        try:
-            line = lines.get(timeout=remaining)
-        except queue.Empty:
-            break
-        if line is None:
-            return None, lines
-        if line.startswith(prefix):
-            return line, lines
-    return None, lines
-
-
-def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    """SIGINT the process group, wait; SIGKILL it if it lingers. Returns the exit status."""
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGINT)
-    try:
-        return proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-        return -signal.SIGKILL
-
-
 def _orchestrate(args: argparse.Namespace) -> int:
     """Router, pong, ping: each a subprocess in its own process group. SIGINT/SIGTERM here is forwarded to them
     (and ends the run), so an interrupted benchmark leaves nothing behind either."""
@@ -274,7 +225,7 @@ def _orchestrate(args: argparse.Namespace) -> int:
             with lock:
                 if stop.is_set():
                     raise InterruptedError
-                proc = _spawn(argv)
+                proc = spawn(argv)
                 started.append((name, proc))
                 return proc
 
@@ -293,7 +244,7 @@ def _orchestrate(args: argparse.Namespace) -> int:
             forwarder.join()
             started.extend(started_now)
             for name, proc in reversed(started):  # ping, pong, then the router
-                code = _stop(proc)
+                code = stop_group(proc)
                 if code != 0 and not interrupted:
                     print(f"bench: {name} exited with status {code}", file=sys.stderr)
                     status = 1
@@ -306,18 +257,18 @@ def _orchestrate(args: argparse.Namespace) -> int:
 def _measure(args: argparse.Namespace, start: Callable[[str, list[str]], subprocess.Popen]) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = start("router", ["-m", "tools.router", "--listen", endpoint])
-    if _expect(router, "ready", READY_TIMEOUT)[0] is None:
+    if expect(router, "ready", READY_TIMEOUT)[0] is None:
         print("bench: the router did not start", file=sys.stderr)
         return 1
     pong = start("pong", ["-m", "tools.bench_pingpong", "--role", "pong", "--connect", endpoint])
-    if _expect(pong, "ready", READY_TIMEOUT)[0] is None:
+    if expect(pong, "ready", READY_TIMEOUT)[0] is None:
         print("bench: the pong process did not start", file=sys.stderr)
         return 1
     passed = ["--count", str(args.count), "--warmup", str(args.warmup), "--sizes", args.sizes]
     passed += ["--express", args.express, "--json-lines"]
     ping = start("ping", ["-m", "tools.bench_pingpong", "--role", "ping", "--connect", endpoint, *passed])
     print(f"measuring: router pid {router.pid}, pong pid {pong.pid}, ping pid {ping.pid}", flush=True)
-    first, lines = _expect(ping, "result ", READY_TIMEOUT + REPLY_TIMEOUT)
+    first, lines = expect(ping, "result ", READY_TIMEOUT + REPLY_TIMEOUT)
     results = [first] if first else []
     while first is not None and (line := lines.get()) is not None:  # ping's own timeouts bound this
         if line.startswith("result "):

@@ -30,8 +30,6 @@ import argparse
 import contextlib
 import json
 import math
-import os
-import queue
 import random
 import subprocess
 import sys
@@ -43,7 +41,8 @@ import zenoh
 
 from agents import wire
 from agents.wire import Command, Event, Fiducial, Keys, LaserScan, Observation, RobotTruth, Status, WorldState
-from tools.bench_pingpong import _expect, _stop, _wait_matching
+from tools.bench_pingpong import _wait_matching
+from tools.children import drain, expect, spawn, stop_group
 from tools.recording import Recording, alive_topic, scene_topic
 from tools.zenoh_args import (
     ZenohConfigError,
@@ -167,67 +166,41 @@ def _publish(args: argparse.Namespace) -> int:
 # --- one trial: router already up, recorder + publisher ---------------------------------------------------------
 
 
-def _spawn_merged(argv: list[str]) -> subprocess.Popen:
-    """`python argv` in its own process group, stdout and stderr on one pipe (the recorder's ready line is on
-    stderr)."""
-    return subprocess.Popen(
-        [sys.executable, *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-
-
-def _drain(lines: queue.Queue, timeout: float) -> list[str]:
-    out = []
-    deadline = time.monotonic() + timeout
-    while (remaining := deadline - time.monotonic()) > 0:
-        try:
-            line = lines.get(timeout=remaining)
-        except queue.Empty:
-            break
-        if line is None:
-            break
-        out.append(line)
-    return out
-
-
 def trial(endpoint: str, workdir: Path, robots: int, tick_rate: float, ticks: int, queue_size: int = 0) -> dict:
     """Record `ticks` ticks of `robots`-robot traffic sent at `tick_rate` ticks/s; count what reached the file.
     `queue_size`: the recorder's --queue (0: its default)."""
     run = f"bench-{robots}-{int(tick_rate * 1000)}"
     path = workdir / f"{run}.mcap"
     extra = ["--queue", str(queue_size)] if queue_size else []
-    recorder = _spawn_merged(
-        ["-m", "tools.cli", "record", str(path), "--run", run, "--force", "--connect", endpoint, *extra]
+    recorder = spawn(
+        ["-m", "tools.cli", "record", str(path), "--run", run, "--force", "--connect", endpoint, *extra],
+        merge_stderr=True,
     )
     publisher = None
     try:
-        ready, rec_lines = _expect(recorder, "fallin record: ready", READY_TIMEOUT)
+        ready, rec_lines = expect(recorder, "fallin record: ready", READY_TIMEOUT)
         if ready is None:
             raise RuntimeError(f"the recorder did not start (status {recorder.poll()})")
-        publisher = _spawn_merged(
+        publisher = spawn(
             ["-m", "tools.bench_record", "publish", "--run", run, "--robots", str(robots), "--tick-rate",
-             str(tick_rate), "--ticks", str(ticks), "--finish", "--connect", endpoint]
+             str(tick_rate), "--ticks", str(ticks), "--finish", "--connect", endpoint],
+            merge_stderr=True,
         )  # fmt: skip
-        sent_line, _ = _expect(publisher, "sent ", READY_TIMEOUT + ticks / tick_rate * 4 + 30)
+        sent_line, _ = expect(publisher, "sent ", READY_TIMEOUT + ticks / tick_rate * 4 + 30)
         if sent_line is None:
             raise RuntimeError(f"the publisher did not finish (status {publisher.poll()})")
         sent = json.loads(sent_line[len("sent ") :])
         try:
             status = recorder.wait(timeout=60)
         except subprocess.TimeoutExpired:
-            status = _stop(recorder)
-        tail = _drain(rec_lines, 5)
+            status = stop_group(recorder)
+        tail = drain(rec_lines, 5)
         if status != 0:
             raise RuntimeError(f"the recorder exited with status {status}: {' / '.join(tail[-3:])}")
     finally:
         if publisher is not None:
-            _stop(publisher)
-        _stop(recorder)
+            stop_group(publisher)
+        stop_group(recorder)
     missed = next((int(line.split()[1]) for line in tail if line.startswith("missed ")), -1)
     recording = Recording(path)
     derived = {scene_topic(run), alive_topic(run), Keys(run).world_events}
@@ -300,9 +273,9 @@ def _sweep(endpoint: str, workdir: Path, args: argparse.Namespace) -> list[dict]
 def _orchestrate(args: argparse.Namespace) -> int:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    router = _spawn_merged(["-m", "tools.cli", "router", "--listen", endpoint])
+    router = spawn(["-m", "tools.cli", "router", "--listen", endpoint], merge_stderr=True)
     try:
-        ready, _ = _expect(router, "ready", READY_TIMEOUT)
+        ready, _ = expect(router, "ready", READY_TIMEOUT)
         if ready is None:
             print("bench record: the router did not start", file=sys.stderr)
             return 1
@@ -314,7 +287,7 @@ def _orchestrate(args: argparse.Namespace) -> int:
         print(f"bench record: {exc}", file=sys.stderr)
         return 1
     finally:
-        _stop(router)
+        stop_group(router)
     best = max((row for row in rows if row["ok"]), key=lambda row: row["rate"], default=None)
     if args.json:
         print(json.dumps({"robots": args.robots, "rows": rows, "best": best}))
