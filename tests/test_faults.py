@@ -80,6 +80,14 @@ class Watcher:
             subscriber.undeclare()
 
 
+def start_realtime_world(started, case, run: str, endpoint: str, rate: float, extra: tuple[str, ...] = ()):
+    """`fallin world` of `case` on the wall clock at `rate`, with room (600 s) for a fault to be injected."""
+    return started.start(
+        "world", *case.args(), "--max-time", "600", "--run", run, "--clock", "realtime", "--rate", str(rate),
+        *extra, "--connect", endpoint, "--json",
+    )  # fmt: skip
+
+
 def test_killed_robot_is_held_still_and_a_new_process_takes_its_body_over(processes):  # noqa: F811
     case = converging("lifelike", 4)
     run, victim = "faults-kill", 2
@@ -88,21 +96,7 @@ def test_killed_robot_is_held_still_and_a_new_process_takes_its_body_over(proces
     with zenoh.open(client_config(port_of(endpoint))) as session:
         watcher = Watcher(session, keys)
         try:
-            world = processes.start(
-                "world",
-                *case.args(),
-                "--max-time",
-                "600",
-                "--run",
-                run,
-                "--clock",
-                "realtime",
-                "--rate",
-                "4",
-                "--connect",
-                endpoint,
-                "--json",
-            )
+            world = start_realtime_world(processes, case, run, endpoint, rate=4)
             robots = {
                 rid: processes.start("robot", "--run", run, "--id", str(rid), "--connect", endpoint)
                 for rid in range(1, case.n + 1)
@@ -151,23 +145,7 @@ def test_silent_robot_is_stopped_by_the_deadman_until_it_speaks_again(processes)
     with zenoh.open(client_config(port_of(endpoint))) as session:
         watcher = Watcher(session, keys)
         try:
-            world = processes.start(
-                "world",
-                *case.args(),
-                "--max-time",
-                "600",
-                "--run",
-                run,
-                "--clock",
-                "realtime",
-                "--rate",
-                "1",
-                "--deadman",
-                str(deadman),
-                "--connect",
-                endpoint,
-                "--json",
-            )
+            world = start_realtime_world(processes, case, run, endpoint, rate=1, extra=("--deadman", str(deadman)))
             robots = {
                 rid: processes.start("robot", "--run", run, "--id", str(rid), "--connect", endpoint)
                 for rid in range(1, case.n + 1)
