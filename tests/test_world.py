@@ -295,17 +295,19 @@ def test_missing_command_stops_the_robot() -> None:
     assert two.speed == pytest.approx(1.0)
 
 
-def test_non_finite_command_is_rejected_as_a_stop() -> None:
+def test_non_finite_command_is_an_error_that_leaves_the_world_unchanged() -> None:
     world = World(make([0.0, 3.0]))
     world.step({1: Command(1, 0, linear=1.0)})
-    y_before = world.state().robots[0].y
-    world.step({1: Command(1, 1, linear=math.nan), 2: Command(2, 1, angular=math.inf)})
-    world.step({1: Command(1, 2, lateral=-math.inf)})
-    assert world.rejected_commands == 3
-    one = world.state().robots[0]
-    assert one.y == pytest.approx(y_before, abs=1e-12) and one.speed == 0.0
-    assert all(math.isfinite(v) for r in world.state().robots for v in (r.x, r.y, r.heading, r.vx, r.vy, r.omega))
-    world.step({1: Command(1, 3, linear=1.0)})
+    before = world.state()
+    for bad in (
+        {1: Command(1, 1, linear=math.nan)},
+        {2: Command(2, 1, angular=math.inf)},
+        {1: Command(1, 1, lateral=-math.inf)},
+    ):
+        with pytest.raises(ValueError, match="non-finite"):
+            world.step(bad)
+    assert world.state() == before and world.tick == before.tick
+    world.step({1: Command(1, 1, linear=1.0)})
     assert world.state().robots[0].speed == pytest.approx(1.0)
 
 

@@ -3,9 +3,9 @@
 `World.step` runs four fixed phases per tick:
 
 1. commands: each robot's body-frame command is checked, clamped to its drive's bounds and stored (a
-   missing, non-finite or inactive robot's command is a stop);
+   missing or inactive robot's command is a stop; a non-finite one is a ValueError);
 2. physics: `world.substeps` pymunk steps of `world.tick / world.substeps` seconds each;
-3. sensors: the observations for the new tick, computed from the true poses with numpy (`world.geometry`);
+3. sensors: the observations for the new tick, computed from the true poses (`world.sensors`);
 4. ground truth: the `WorldState` of the new tick.
 
 How the drive reaches pymunk. Every robot body carries a velocity callback that, at every sub-step, sets its
@@ -43,9 +43,10 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import pymunk
 
-from agents.wire import Command, Fiducial, LaserScan, Observation, RobotTruth, WorldState
+from agents.wire import Command, Observation, RobotTruth, WorldState
 from world import geometry
 from world.scenario import Scenario
+from world.sensors import Sensors
 
 # The noise generator is seeded from SeedSequence([scenario.seed, NOISE_STREAM]); controllers must use other
 # streams, so sensor noise never shares a stream with them.
@@ -82,7 +83,6 @@ class World:
 
         self._tick = 0
         self._collisions = 0
-        self._rejected = 0
         self._closest = math.inf
         # The commanded velocity of each robot in its body frame, read by the pymunk velocity callbacks.
         self._linear = [0.0] * n
@@ -117,15 +117,7 @@ class World:
             self._shape_index[shape] = k
         space.on_collision(ROBOT_COLLISION_TYPE, ROBOT_COLLISION_TYPE, begin=self._on_begin, separate=self._on_separate)
 
-        sensors = self._sensors
-        self._laser_angles = (
-            -sensors.laser_fov / 2
-            + np.arange(sensors.laser_samples) * (sensors.laser_fov / (sensors.laser_samples - 1))
-            if sensors.laser
-            else np.zeros(0)
-        )
-        self._laser_increment = sensors.laser_fov / (sensors.laser_samples - 1)
-        self._half_diagonal = math.hypot(length, width) / 2
+        self._sensor_model = Sensors(self._sensors, self._body, self._ids)
 
         self._observations = self._sense()
         self._state = self._truth()
@@ -152,11 +144,6 @@ class World:
     def collisions(self) -> int:
         """Contacts begun between two robot bodies since the start (pymunk `begin` events)."""
         return self._collisions
-
-    @property
-    def rejected_commands(self) -> int:
-        """Commands with a non-finite value, each of which was treated as a stop."""
-        return self._rejected
 
     @property
     def closest_approach(self) -> float:
@@ -225,9 +212,8 @@ class World:
         for k, command in indexed:
             if not self._active[k]:
                 continue
-            if not command.is_finite():
-                self._rejected += 1
-                continue
+            if not command.is_finite():  # the server rejects these (counted) before they reach the world
+                raise ValueError(f"step: robot {self._ids[k]}'s command has a non-finite value: {command}")
             turn = min(max(float(command.angular), -max_turn), max_turn)
             if self._holonomic:
                 forward, left = float(command.linear), float(command.lateral)
@@ -278,144 +264,24 @@ class World:
         return positions, headings
 
     def _sense(self) -> dict[int, Observation]:
-        sensors = self._sensors
-        n = self._n
         positions, headings = self._poses()
-        x, y = positions[:, 0], positions[:, 1]
-        # [i, j]: robot j as seen from robot i.
-        dx = x[None, :] - x[:, None]
-        dy = y[None, :] - y[:, None]
-        dist = np.hypot(dx, dy)
-        bearing = geometry.wrap_angle(np.arctan2(dy, dx) - headings[:, None])
-        off_diagonal = ~np.eye(n, dtype=bool)
-        if n >= 2:
-            self._closest = min(self._closest, float(dist[off_diagonal].min()))
-
-        visible = off_diagonal & (dist <= sensors.fiducial_range)
-        if sensors.fiducial_fov < 2 * math.pi:
-            visible &= np.abs(bearing) <= sensors.fiducial_fov / 2
-        if sensors.occlusion and n >= 3:
-            visible &= ~self._occlusion(positions, headings, visible)
-        # Always draw a full matrix of noise, so a reading's noise does not depend on what else is seen.
-        range_noise = self._rng.uniform(-sensors.range_noise, sensors.range_noise, size=(n, n))
-        bearing_noise = self._rng.uniform(-sensors.bearing_noise, sensors.bearing_noise, size=(n, n))
-        ranges = np.maximum(dist + range_noise, 0.0)
-        bearings = geometry.wrap_angle(bearing + bearing_noise)
-
-        scans = self._laser(positions, headings, dist, bearing) if sensors.laser else None
-
+        readings = self._sensor_model.read(positions, headings, self._rng)
+        self._closest = min(self._closest, readings.nearest)
         tick, t = self._tick, self.t
-        ids = self._ids
         head_wrapped = geometry.wrap_angle(headings).tolist()
-        y_list = y.tolist()
-        rows, cols = np.nonzero(visible)  # row-major, so each robot's readings come sorted by index = by id
-        readings: list[list[Fiducial]] = [[] for _ in range(n)]
-        for i, j, r, b in zip(
-            rows.tolist(), cols.tolist(), ranges[rows, cols].tolist(), bearings[rows, cols].tolist(), strict=True
-        ):
-            readings[i].append(Fiducial(ids[j], r, b))
-        observations = {}
-        for k, rid in enumerate(ids):
-            laser = None
-            if scans is not None:
-                laser = LaserScan(
-                    angle_min=float(self._laser_angles[0]),
-                    angle_increment=self._laser_increment,
-                    range_max=sensors.laser_range,
-                    ranges=tuple(scans[k]),
-                )
-            observations[rid] = Observation(
+        y_list = positions[:, 1].tolist()
+        return {
+            rid: Observation(
                 robot=rid,
                 tick=tick,
                 t=t,
                 y=y_list[k],
                 heading=head_wrapped[k],
-                fiducials=tuple(readings[k]),
-                laser=laser,
+                fiducials=readings.fiducials[k],
+                laser=readings.lasers[k],
             )
-        return observations
-
-    def _occlusion(self, positions: np.ndarray, headings: np.ndarray, wanted: np.ndarray) -> np.ndarray:
-        """(n, n) matrix: True where the segment between the centres of i and j crosses a third body. Only the
-        pairs in `wanted` (either way round) are tested; the test is symmetric."""
-        n = self._n
-        length, width = self._body.length, self._body.width
-        first, second = np.nonzero(np.triu(wanted | wanted.T, 1))
-        occluded = np.zeros((n, n), dtype=bool)
-        if first.size == 0:
-            return occluded
-        # Cull with axis-aligned bounding boxes before the exact test.
-        cos, sin = np.abs(np.cos(headings)), np.abs(np.sin(headings))
-        ex = length / 2 * cos + width / 2 * sin
-        ey = length / 2 * sin + width / 2 * cos
-        x, y = positions[:, 0], positions[:, 1]
-        sx0, sx1 = np.minimum(x[first], x[second]), np.maximum(x[first], x[second])
-        sy0, sy1 = np.minimum(y[first], y[second]), np.maximum(y[first], y[second])
-        candidate = (
-            ((x - ex)[None, :] <= sx1[:, None])
-            & ((x + ex)[None, :] >= sx0[:, None])
-            & ((y - ey)[None, :] <= sy1[:, None])
-            & ((y + ey)[None, :] >= sy0[:, None])
-        )
-        pairs = np.arange(first.size)
-        candidate[pairs, first] = False
-        candidate[pairs, second] = False
-        seg, box = np.nonzero(candidate)
-        if seg.size == 0:
-            return occluded
-        a, b = first[seg], second[seg]
-        hit = geometry.segment_hits_box(x[a], y[a], x[b], y[b], x[box], y[box], headings[box], length, width)
-        blocked = np.zeros(first.size, dtype=bool)
-        blocked[seg[hit]] = True
-        occluded[first[blocked], second[blocked]] = True
-        occluded |= occluded.T
-        return occluded
-
-    def _laser(
-        self, positions: np.ndarray, headings: np.ndarray, dist: np.ndarray, bearing: np.ndarray
-    ) -> list[list[float]]:
-        """Each robot's laser ranges: for every beam the distance from its centre to the nearest other body
-        rectangle, math.inf beyond laser_range."""
-        sensors, body = self._sensors, self._body
-        n, samples = self._n, sensors.laser_samples
-        ranges = np.full((n, samples), np.inf)
-        reach = self._half_diagonal
-        near = (dist <= sensors.laser_range + reach) & ~np.eye(n, dtype=bool)
-        viewer, target = np.nonzero(near)
-        if viewer.size:
-            # A beam can only hit a box if it passes within `reach` of the box's centre: pick, for each
-            # (viewer, target) pair, the run of beams within asin(reach / d) of the target's bearing (trying the
-            # bearing +-2 pi too, for a wide laser), and test only those.
-            d = dist[viewer, target]
-            inside = d <= reach
-            with np.errstate(divide="ignore"):
-                half = np.arcsin(np.minimum(1.0, reach / d)) / self._laser_increment
-            first, count, owner = [], [], []
-            for shift in (0.0, 2 * math.pi, -2 * math.pi):
-                centre = (bearing[viewer, target] + shift - self._laser_angles[0]) / self._laser_increment
-                lo = np.maximum(np.ceil(centre - half - 1e-9), 0).astype(np.int64)
-                hi = np.minimum(np.floor(centre + half + 1e-9), samples - 1).astype(np.int64)
-                if shift == 0.0:
-                    lo = np.where(inside, 0, lo)
-                    hi = np.where(inside, samples - 1, hi)
-                else:
-                    hi = np.where(inside, -1, hi)
-                first.append(lo)
-                count.append(np.maximum(hi - lo + 1, 0))
-                owner.append(np.arange(viewer.size))
-            lo, cnt, own = np.concatenate(first), np.concatenate(count), np.concatenate(owner)
-            total = int(cnt.sum())
-            if total:
-                pair = np.repeat(own, cnt)
-                beam = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt) + np.arange(total)
-                v, tg = viewer[pair], target[pair]
-                hits = geometry.ray_box_distance(
-                    positions[v, 0], positions[v, 1], headings[v] + self._laser_angles[beam],
-                    positions[tg, 0], positions[tg, 1], headings[tg], body.length, body.width,
-                )  # fmt: skip
-                np.minimum.at(ranges, (v, beam), hits)
-        ranges[ranges > sensors.laser_range] = np.inf
-        return ranges.tolist()
+            for k, rid in enumerate(self._ids)
+        }
 
     # ---------------------------------------------------------------- phase 4: ground truth
 
