@@ -286,8 +286,8 @@ def converging(profile: str, n: int, min_ticks: int = 0) -> Case:
         if inversions(World(scenario).state()) == 0:
             continue
         report = simulate(scenario)
-        if report["sorted"] and report["converged"] and min_ticks <= report["ticks"] <= MAX_TICKS[profile]:
-            return Case("random", profile, n, seed, max_time, report)
+        if report.succeeded() and min_ticks <= report.ticks <= MAX_TICKS[profile]:
+            return Case("random", profile, n, seed, max_time, report.to_dict())
     pytest.fail(f"no random {profile} scenario of {n} robots converges within {MAX_TICKS[profile]} ticks in fallin sim")
 
 
@@ -341,7 +341,7 @@ def _avoidance_in_play(scenario: scenarios.Scenario) -> tuple[dict, set[str]]:
     def watch(observations, commands, memories, state) -> None:
         states.update(memory.state for memory in memories.values())
 
-    return simulate(scenario, observers=(watch,)), states
+    return simulate(scenario, observers=(watch,)).to_dict(), states
 
 
 @pytest.mark.parametrize(

@@ -14,14 +14,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents import sorter
+from agents import sorter, wire
 from tools.sim import simulate
 from world import scenario as sc
+from world.monitor import RunSummary
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_with_trajectory(scenario: sc.Scenario) -> tuple[dict, np.ndarray, np.ndarray]:
+def run_with_trajectory(scenario: sc.Scenario) -> tuple[RunSummary, np.ndarray, np.ndarray]:
     """The summary, and x and y of every robot (by rank) after every tick."""
     xs, ys = [], []
 
@@ -41,12 +42,12 @@ def flow(scenario: sc.Scenario, steps: int, integrator: str) -> tuple[np.ndarray
     return x[1:], yp[1:]
 
 
-def check_ideal(report: dict, scenario: sc.Scenario, set_tolerance: float) -> None:
-    assert report["sorted"] and report["converged"], report
-    finals = [r["x"] for r in report["robots"]]
+def check_ideal(report: RunSummary, scenario: sc.Scenario, set_tolerance: float) -> None:
+    assert report.succeeded(), report
+    finals = [r.x for r in report.robots]
     assert finals == sorted(finals)
-    assert report["position_set_error"] <= set_tolerance
-    assert report["collisions"] == 0
+    assert report.position_set_error <= set_tolerance
+    assert report.collisions == 0
 
 
 @settings(max_examples=10)
@@ -88,14 +89,14 @@ def test_ideal_paper_rows_follow_the_exact_flow_to_a_centimetre(name: str) -> No
 
 def test_ideal_paper_a_ends_on_the_eigenvalues_of_fig_2() -> None:
     report = simulate(sc.load("paper-a", profile="ideal"))
-    assert [r["x"] for r in report["robots"]] == pytest.approx([1.0, 2.0, 3.0, 6.0], abs=0.01)
-    assert all(abs(r["y"]) < 0.01 for r in report["robots"])
+    assert [r.x for r in report.robots] == pytest.approx([1.0, 2.0, 3.0, 6.0], abs=0.01)
+    assert all(abs(r.y) < 0.01 for r in report.robots)
 
 
 def _lifelike(args: tuple[str, int | None, int]) -> tuple[bool, float | None]:
     name, robots, seed = args
     report = simulate(sc.load(name, robots=robots, seed=seed, profile="lifelike"))
-    return report["sorted"] and report["converged"], report["convergence_time"]
+    return report.succeeded(), report.convergence_time
 
 
 @pytest.mark.parametrize(("name", "robots"), [("paper-a", None), ("paper-i", None), ("random", 6), ("random", 8)])
@@ -111,12 +112,12 @@ def test_lifelike_converges_sorted_for_nine_seeds_in_ten(name: str, robots: int 
 def test_same_seed_same_run_different_seed_different_run() -> None:
     first = simulate(sc.load("paper-a", seed=3))
     assert simulate(sc.load("paper-a", seed=3)) == first
-    assert simulate(sc.load("paper-a", seed=4))["robots"] != first["robots"]
+    assert simulate(sc.load("paper-a", seed=4)).robots != first.robots
 
 
 def test_lifelike_bodies_never_overlap_beyond_contact() -> None:
     report = simulate(sc.load("random", robots=8, seed=2))
-    assert report["closest_approach"] > 0.38 - 0.02  # two bodies side by side: their width apart
+    assert report.closest_approach > 0.38 - 0.02  # two bodies side by side: their width apart
 
 
 def test_sim_cli_json_and_exit_status() -> None:
@@ -142,3 +143,17 @@ def test_sim_cli_json_and_exit_status() -> None:
     )
     assert unconverged.returncode == 1
     assert "sorted no" in unconverged.stdout and "converged no" in unconverged.stdout
+
+
+def test_summary_dict_is_the_json_and_reads_back() -> None:
+    report = simulate(sc.load("paper-a", profile="ideal", max_time=0.5))
+    data = json.loads(json.dumps(wire.json_safe(report.to_dict())))  # as the "finished" event carries it
+    assert list(data) == [
+        *("scenario", "profile", "seed", "n", "sorted", "converged", "convergence_time", "sim_time", "ticks"),
+        *("collisions", "position_set_error", "robots", "closest_approach"),
+    ]
+    assert RunSummary.from_dict(data) == report
+    assert RunSummary.from_dict(data).to_dict() == report.to_dict()
+    for broken, field in (({**data, "ticks": "5"}, "ticks"), ({k: v for k, v in data.items() if k != "seed"}, "seed")):
+        with pytest.raises(ValueError, match=field):
+            RunSummary.from_dict(broken)

@@ -33,7 +33,7 @@ import numpy as np
 from agents import wire
 from agents.wire import Event, Keys, Status, WireError, WorldState
 from tools.recording import Overview, Recording, RecordingError, status_line
-from world.monitor import ConvergenceMonitor, is_sorted
+from world.monitor import ConvergenceMonitor, RunSummary, is_sorted, position_set_error
 from world.scenario import ConvergenceParams
 
 PLOT_WIDTH = 1000
@@ -147,16 +147,23 @@ def _tick_period(states: list[WorldState], meta: dict[str, str]) -> float:
         return 0.1
 
 
+def _finished_summary(data: RunData) -> RunSummary | None:
+    """The summary the run's "finished" event carries, if there is one and it is whole."""
+    finished = next((e for e in reversed(data.events) if e.kind == "finished"), None)
+    try:
+        return RunSummary.from_dict(finished.detail) if finished is not None else None
+    except ValueError:
+        return None
+
+
 def analyze(data: RunData) -> dict[str, Any]:
     meta = data.overview.metadata
     states = data.states
     final = states[-1]
     ids = data.ids
-    finished = next((e for e in reversed(data.events) if e.kind == "finished"), None)
-    summary = finished.detail if finished is not None else {}
-
-    if "convergence_time" in summary:
-        convergence_time, converged, source = summary["convergence_time"], bool(summary.get("converged")), "finished"
+    summary = _finished_summary(data)
+    if summary is not None:
+        convergence_time, converged, source = summary.convergence_time, summary.converged, "finished"
     else:
         monitor = ConvergenceMonitor(_convergence_params(meta))
         for state in states:
@@ -169,19 +176,13 @@ def analyze(data: RunData) -> dict[str, Any]:
 
     # Where each robot started: the finished summary knows exactly (a world server publishes no state before its
     # first tick); otherwise where the recording first shows it.
-    start: dict[int, tuple[float, float]] = {}
-    entries = summary.get("robots")
-    for entry in entries if isinstance(entries, list) else []:
-        if isinstance(entry, dict) and all(isinstance(entry.get(k), int | float) for k in ("x0", "y0")):
-            start[entry.get("id")] = (float(entry["x0"]), float(entry["y0"]))
+    start = {r.id: (r.x0, r.y0) for r in summary.robots} if summary is not None else {}
     for state in states:
         for r in state.robots:
             start.setdefault(r.id, (r.x, r.y))
     end = {r.id: r for r in final.robots}
     common = [i for i in ids if i in end]
-    x0 = sorted(start[i][0] for i in common)
-    x1 = sorted(end[i].x for i in common)
-    set_error = max((abs(a - b) for a, b in zip(x0, x1, strict=True)), default=0.0)
+    set_error = position_set_error((start[i][0] for i in common), (end[i].x for i in common))
 
     period = _tick_period(states, meta)
     robots = []
@@ -209,9 +210,9 @@ def analyze(data: RunData) -> dict[str, Any]:
         "status": status_line(_status_overview(data)),
         "complete": not data.incomplete,
         "run": data.overview.run,
-        "scenario": meta.get("scenario") or summary.get("scenario"),
-        "profile": meta.get("profile") or summary.get("profile"),
-        "seed": meta.get("seed") or summary.get("seed"),
+        "scenario": meta.get("scenario") or (summary.scenario if summary else None),
+        "profile": meta.get("profile") or (summary.profile if summary else None),
+        "seed": meta.get("seed") or (summary.seed if summary else None),
         "n": len(ids),
         "sorted": is_sorted(final),
         "converged": converged,

@@ -25,7 +25,7 @@ def _one(job: tuple[str, int | None, str, int]) -> tuple[bool, float | None, flo
     name, robots, profile, seed = job
     start = time.perf_counter()
     report = simulate(scenarios.load(name, robots=robots, profile=profile, seed=seed))
-    return report["sorted"] and report["converged"], report["convergence_time"], time.perf_counter() - start
+    return report.succeeded(), report.convergence_time, time.perf_counter() - start
 
 
 def main(argv: list[str] | None = None) -> int:

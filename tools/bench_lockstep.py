@@ -30,10 +30,10 @@ import time
 from collections.abc import Sequence
 
 from agents.wire import encode
-from tools.bench_pingpong import summarize
 from tools.sim import simulate
 from tools.zenoh_args import stop_on_signals
 from world import scenario as scenarios
+from world.monitor import Percentiles
 from world.world import World
 
 DEFAULT_ROBOTS = (4, 16, 64)
@@ -83,10 +83,6 @@ def _failed(what: str, status: int, err: str) -> None:
     print(f"bench: {what} failed (status {status}):\n{tail}", file=sys.stderr)
 
 
-def _percentiles_us(samples_us: Sequence[float]) -> dict[str, float]:
-    return summarize([round(us * 1e3) for us in samples_us]) if samples_us else {}
-
-
 def _pingpong(sizes: Sequence[int], count: int, stop: threading.Event) -> dict[int, dict[str, float]]:
     """size -> {median_us, p99_us} of a raw zenoh ping-pong (express off, as the world and robots publish)."""
     argv = ["tools.bench_pingpong", "--count", str(count), "--warmup", "200", "--express", "off"]
@@ -110,7 +106,7 @@ def measure(n: int, args: argparse.Namespace, stop: threading.Event) -> dict | N
 
     started = time.perf_counter()
     local = simulate(scenario)
-    sim_rate = local["ticks"] / (time.perf_counter() - started)
+    sim_rate = local.ticks / (time.perf_counter() - started)
 
     with tempfile.TemporaryDirectory(prefix="fallin-bench-") as tmp:
         stats_path = os.path.join(tmp, "stats.json")
@@ -128,15 +124,15 @@ def measure(n: int, args: argparse.Namespace, stop: threading.Event) -> dict | N
             _failed(f"the run of {n} robots", status, err)
             return None
     timing = report["timing"]
-    rtt = _percentiles_us(samples)
+    rtt = Percentiles.of(samples)
     return {
         "n": n,
         "ticks": report["ticks"],
-        "same_ticks": report["ticks"] == local["ticks"],
+        "same_ticks": report["ticks"] == local.ticks,
         "distributed_rate": timing["ticks_per_second"],
         "sim_rate": sim_rate,
-        "rtt_median_us": rtt.get("median_us"),
-        "rtt_p99_us": rtt.get("p99_us"),
+        "rtt_median_us": rtt.median_us,
+        "rtt_p99_us": rtt.p99_us,
         "obs_bytes": obs_bytes,
         "late": sum(report["late_commands"].values()) + sum(report["missed_ticks"].values()),
     }

@@ -22,10 +22,10 @@ import argparse
 import contextlib
 import importlib.metadata
 import json
-import math
 import os
 import queue
 import signal
+import statistics
 import subprocess
 import sys
 import threading
@@ -43,6 +43,7 @@ from tools.zenoh_args import (
     open_session,
     stop_on_signals,
 )
+from world.monitor import nearest_rank
 
 PING_KEY = "fallin/bench/ping"
 PONG_KEY = "fallin/bench/pong"
@@ -76,13 +77,10 @@ def summarize(rtts_ns: Sequence[int]) -> dict[str, float]:
     n = len(ordered)
     if n == 0:
         raise ValueError("no round trips to summarize")
-    middle = n // 2
-    median = ordered[middle] if n % 2 else (ordered[middle - 1] + ordered[middle]) / 2
-    p99 = ordered[max(math.ceil(0.99 * n) - 1, 0)]
     return {
         "min_us": ordered[0] / 1e3,
-        "median_us": median / 1e3,
-        "p99_us": p99 / 1e3,
+        "median_us": statistics.median(ordered) / 1e3,
+        "p99_us": nearest_rank(ordered, 0.99) / 1e3,
         "max_us": ordered[-1] / 1e3,
         "mean_us": sum(ordered) / n / 1e3,
     }

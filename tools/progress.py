@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any, TextIO
+from typing import TextIO
 
 from agents.wire import WorldState
-from world.monitor import ConvergenceMonitor, inversions
+from world.monitor import ConvergenceMonitor, RunSummary, inversions
 from world.scenario import Scenario
 
 
 class Progress:
-    """Redraws one status line on stderr, at most `interval` seconds apart, and only on a terminal."""
+    """Redraws one status line on stderr, at most `interval` seconds apart, and only on a terminal. It is a tick
+    hook (`world.loop.TickHook`); it is also a stream for log lines, which it writes on a line of their own."""
 
     def __init__(self, scenario: Scenario, stream: TextIO = sys.stderr, interval: float = 0.25) -> None:
         self.scenario = scenario
@@ -21,7 +22,7 @@ class Progress:
         self.enabled = stream.isatty()
         self._last = 0.0
 
-    def update(self, state: WorldState, monitor: ConvergenceMonitor) -> None:
+    def __call__(self, state: WorldState, monitor: ConvergenceMonitor) -> None:
         if not self.enabled:
             return
         now = time.monotonic()
@@ -41,21 +42,26 @@ class Progress:
             self.stream.write("\r\x1b[K")
             self.stream.flush()
 
+    def write(self, text: str) -> None:
+        """Write `text` (whole lines) after clearing the status line; the next update redraws it."""
+        self.stream.write("\r\x1b[K" + text if self.enabled else text)
 
-def print_summary(report: dict[str, Any], stream: TextIO = sys.stdout) -> None:
+    def flush(self) -> None:
+        self.stream.flush()
+
+
+def print_summary(report: RunSummary, stream: TextIO = sys.stdout) -> None:
     """The summary as a small table."""
-    convergence = report["convergence_time"]
+    convergence = report.convergence_time
     when = f"{convergence:.1f} s" if convergence is not None else "never"
     lines = [
-        f"scenario {report['scenario']}  profile {report['profile']}  seed {report['seed']}  robots {report['n']}",
-        f"sorted {'yes' if report['sorted'] else 'no'}   converged {'yes' if report['converged'] else 'no'}"
-        f" (at {when})   sim time {report['sim_time']:.1f} s   collisions {report['collisions']}",
-        f"final x set differs from the initial set by at most {report['position_set_error']:.3f} m",
+        f"scenario {report.scenario}  profile {report.profile}  seed {report.seed}  robots {report.n}",
+        f"sorted {'yes' if report.sorted else 'no'}   converged {'yes' if report.converged else 'no'}"
+        f" (at {when})   sim time {report.sim_time:.1f} s   collisions {report.collisions}",
+        f"final x set differs from the initial set by at most {report.position_set_error:.3f} m",
         "",
         "  id       x0       y0   ->       x        y",
     ]
-    for robot in report["robots"]:
-        lines.append(
-            f"{robot['id']:4d} {robot['x0']:8.3f} {robot['y0']:8.3f}   -> {robot['x']:8.3f} {robot['y']:8.3f}"
-        )
+    for robot in report.robots:
+        lines.append(f"{robot.id:4d} {robot.x0:8.3f} {robot.y0:8.3f}   -> {robot.x:8.3f} {robot.y:8.3f}")
     stream.write("\n".join(lines) + "\n")

@@ -30,6 +30,7 @@ from agents import wire
 from agents.wire import Event, Keys, WireError
 from tools.recording import WALL_CLOCK, Recorder, run_metadata
 from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
+from world.monitor import RunSummary
 
 DEFAULT_QUEUE = 20000
 """Samples the queue holds: ~10 s of a 64-robot run at 10 ticks/s."""
@@ -138,11 +139,14 @@ class _Session:
 def _learnt(summary: dict | None, metadata: dict[str, str]) -> dict[str, str]:
     """What the run's "finished" summary adds to the metadata (scenario, seed, profile): only what the command
     line left empty."""
-    out = {}
-    for key in ("scenario", "seed", "profile"):
-        if summary and summary.get(key) is not None and not metadata.get(key):
-            out[key] = str(summary[key])
-    return out
+    try:
+        known = RunSummary.from_dict(summary) if summary else None
+    except ValueError:  # not a whole summary: nothing learnt
+        return {}
+    if known is None:
+        return {}
+    values = {"scenario": known.scenario, "seed": known.seed, "profile": known.profile}
+    return {key: str(value) for key, value in values.items() if not metadata.get(key)}
 
 
 def run(args: argparse.Namespace) -> int:

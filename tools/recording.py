@@ -55,6 +55,7 @@ from mcap.writer import CompressionType, Writer
 
 from agents import wire
 from agents.wire import Keys, WireError, WorldState
+from world.monitor import RunSummary
 from world.scenario import BodyParams
 
 SCHEMA_ENCODING = "jsonschema"
@@ -630,15 +631,14 @@ class SimRecording:
         self._last = sim_time_ns(state.t)
         write(keys.world_state, wire.encode(state), self._last)
 
-    def finish(self, report: Mapping[str, Any] | None) -> None:
+    def finish(self, report: RunSummary | None) -> None:
         """Write the "finished" event (its detail the summary) and finalize the file."""
         try:
             if report is not None:
-                detail = wire.json_safe(dict(report))
+                detail = wire.json_safe(report.to_dict())
                 try:
-                    tick, t = int(detail.get("ticks", 0)), float(detail["sim_time"])
-                    payload = wire.encode(wire.Event("finished", tick=tick, t=t, detail=detail))
-                except (WireError, KeyError, TypeError, ValueError):  # a summary the wire cannot carry: say so
+                    payload = wire.encode(wire.Event("finished", tick=report.ticks, t=report.sim_time, detail=detail))
+                except WireError:  # a summary the wire cannot carry: say so
                     payload = wire.encode(wire.Event("finished", tick=0, t=self._last / 1e9, detail={}))
                 self.recorder.write(self.keys.world_events, payload, self._last)
         finally:

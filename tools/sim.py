@@ -11,10 +11,10 @@ from collections.abc import Callable
 
 from agents import controller
 from agents.wire import Command, Observation, WorldState
-from tools.progress import print_summary
+from tools.progress import Progress, print_summary
 from world import scenario as scenarios
-from world.loop import TickLoop
-from world.monitor import exit_status
+from world.loop import TickHook, TickLoop
+from world.monitor import RunSummary, exit_status
 
 # Called once per tick with what was observed, what was commanded, and the ground truth that followed.
 TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, controller.Memory], WorldState], None]
@@ -46,9 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", default="sim", help="run name of the recorded keys, fallin/RUN/... (default sim)")
 
 
-def simulate(scenario: scenarios.Scenario, observers: tuple[TickObserver, ...] = ()) -> dict:
-    """Run `scenario` to convergence or its max time and return the summary."""
-    loop = TickLoop(scenario)
+def simulate(
+    scenario: scenarios.Scenario, observers: tuple[TickObserver, ...] = (), hooks: tuple[TickHook, ...] = ()
+) -> RunSummary:
+    """Run `scenario` to convergence or its max time and return the summary (`hooks` see every tick's state)."""
+    loop = TickLoop(scenario, hooks)
     params = scenario.profile.controller
     memories = {spec.id: controller.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
     while loop.running:
@@ -78,13 +80,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"fallin sim: cannot record into {args.record}: {exc}", file=sys.stderr)
             return 2
     report = None
+    progress = Progress(scenario)
     try:
-        report = simulate(scenario, (recording.observe,) if recording else ())
+        report = simulate(scenario, (recording.observe,) if recording else (), (progress,))
     finally:
+        progress.close()
         if recording is not None:
             recording.finish(report)
     if args.json:
-        print(json.dumps(report))
+        print(json.dumps(report.to_dict()))
     else:
         print_summary(report)
     return exit_status(report)

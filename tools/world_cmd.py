@@ -16,7 +16,7 @@ import math
 import sys
 
 from agents.wire import WireError, check_run
-from tools.progress import print_summary
+from tools.progress import Progress, print_summary
 from tools.sim import add_scenario_arguments, scenario_from_args
 from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
 from world import scenario as scenarios
@@ -76,11 +76,15 @@ def run(args: argparse.Namespace) -> int:
         command_timeout=args.command_timeout,
         deadman=args.deadman,
     )
+    progress = Progress(scenario)  # the status line, and the server's log lines between its redraws
     with stop_on_signals() as stop:
         try:
             with open_session(args) as session:
-                server = WorldServer(scenario, args.run, session, stop, options)
-                status, report = server.serve()
+                server = WorldServer(scenario, args.run, session, stop, options, log=progress, hooks=(progress,))
+                try:
+                    status, report = server.serve()
+                finally:
+                    progress.close()
         except ZenohConfigError as error:
             _say(str(error))
             return 2
@@ -94,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             _say(f"cannot write {args.stats}: {error.strerror or error}")
     if report is not None:
         if args.json:
-            sys.stdout.write(json.dumps(report) + "\n")
+            sys.stdout.write(json.dumps(report.to_dict()) + "\n")
             sys.stdout.flush()
         else:
             print_summary(report)

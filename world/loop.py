@@ -1,28 +1,31 @@
-"""One run of a scenario, tick by tick, without any transport: the world, the convergence monitor, the
-progress line and the summary. The in-process simulator and the world server both drive it, so they stop at
-the same tick and report the same summary."""
+"""One run of a scenario, tick by tick, without any transport: the world, the convergence monitor and the
+summary. The in-process simulator and the world server both drive it, so they stop at the same tick and report
+the same summary. It writes nothing: whoever wants to watch a run (a progress line, a recorder) passes a tick
+hook."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Callable, Mapping
+from dataclasses import replace
 
 from agents.wire import Command, WorldState
-from tools.progress import Progress
-from world.monitor import ConvergenceMonitor, summary
+from world.monitor import ConvergenceMonitor, RunSummary, ServedRun, summarise
 from world.scenario import Scenario
 from world.world import World
+
+TickHook = Callable[[WorldState, ConvergenceMonitor], None]
+"""Called after every tick with the new ground truth and the monitor that has just seen it."""
 
 
 class TickLoop:
     """`while loop.running: loop.step(commands)`, then `loop.report()`."""
 
-    def __init__(self, scenario: Scenario, progress: Progress | None = None) -> None:
+    def __init__(self, scenario: Scenario, hooks: tuple[TickHook, ...] = ()) -> None:
         self.scenario = scenario
         self.world = World(scenario)
         self.monitor = ConvergenceMonitor(scenario.profile.convergence)
         self.initial = self.state = self.world.state()
-        self.progress = progress if progress is not None else Progress(scenario)
+        self.hooks = hooks
         self.converged = False
 
     @property
@@ -31,15 +34,14 @@ class TickLoop:
         return not self.converged and self.state.t < self.scenario.max_time - 1e-9
 
     def step(self, commands: Mapping[int, Command]) -> WorldState:
-        """Advance the world one tick with `commands` and update the monitor and the progress line."""
+        """Advance the world one tick with `commands`, update the monitor and call the hooks."""
         self.state = self.world.step(commands)
         self.converged = self.monitor.update(self.state)
-        self.progress.update(self.state, self.monitor)
+        for hook in self.hooks:
+            hook(self.state, self.monitor)
         return self.state
 
-    def report(self, **extra: Any) -> dict[str, Any]:
-        """The summary of the run so far (clears the progress line)."""
-        self.progress.close()
-        return summary(
-            self.scenario, self.initial, self.state, self.monitor, closest_approach=self.world.closest_approach, **extra
-        )
+    def report(self, served: ServedRun | None = None) -> RunSummary:
+        """The summary of the run so far."""
+        summary = summarise(self.scenario, self.initial, self.state, self.monitor, self.world.closest_approach)
+        return summary if served is None else replace(summary, served=served)

@@ -1,10 +1,15 @@
-"""Watching a run from the ground truth: is it sorted, has it converged, and the summary at its end."""
+"""Watching a run from the ground truth: is it sorted, has it converged, and the summary at its end.
+
+`RunSummary` is the one typed end-of-run report: `fallin sim` and `fallin world` print it (`to_dict()` is the
+`--json` output and the "finished" event's detail), and `fallin analyze` reads it back (`from_dict`)."""
 
 from __future__ import annotations
 
 import itertools
 import math
+import statistics
 from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -54,37 +59,221 @@ class ConvergenceMonitor:
         return self.converged_at is not None
 
 
-def summary(
-    scenario: Scenario,
-    initial: WorldState,
-    final: WorldState,
-    monitor: ConvergenceMonitor,
-    **extra: Any,
-) -> dict[str, Any]:
-    """The end-of-run report that `fallin sim`, `fallin world` and `fallin analyze` print."""
+def position_set_error(x0: Iterable[float], x1: Iterable[float]) -> float:
+    """How far (m) the final set of x positions is from the initial set: the largest gap between the two sets,
+    each sorted (0 for no robots)."""
+    return max((abs(a - b) for a, b in zip(sorted(x0), sorted(x1), strict=True)), default=0.0)
+
+
+def nearest_rank(ordered: Sequence[float], q: float) -> float:
+    """The q-quantile (0 < q <= 1) of sorted, non-empty `ordered` by the nearest-rank method."""
+    return ordered[max(math.ceil(q * len(ordered)) - 1, 0)]
+
+
+@dataclass(frozen=True)
+class Percentiles:
+    """count / median / p99 (nearest rank) / max of microsecond samples (None when there are none)."""
+
+    count: int = 0
+    median_us: float | None = None
+    p99_us: float | None = None
+    max_us: float | None = None
+
+    @classmethod
+    def of(cls, samples_us: Iterable[float]) -> Percentiles:
+        ordered = sorted(samples_us)
+        if not ordered:
+            return cls()
+        return cls(len(ordered), statistics.median(ordered), nearest_rank(ordered, 0.99), ordered[-1])
+
+
+@dataclass(frozen=True)
+class RobotSummary:
+    id: int
+    x0: float
+    y0: float
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class Timing:
+    wall_time: float
+    ticks_per_second: float | None
+    obs_to_cmd: Percentiles
+    overruns: int
+
+
+@dataclass(frozen=True)
+class ServedRun:
+    """What a world server adds to the summary: its run and clock, and the counts of its traffic."""
+
+    run: str
+    clock: str
+    rejected: Mapping[str, int]
+    late_commands: Mapping[str, int]
+    missed_ticks: Mapping[str, int]
+    robots_lost: int
+    robots_joined: int
+    timing: Timing
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """The end-of-run report (see the module docstring); `served` is None for a run without a server."""
+
+    scenario: str
+    profile: str
+    seed: int
+    sorted: bool
+    convergence_time: float | None
+    sim_time: float
+    ticks: int
+    collisions: int
+    robots: tuple[RobotSummary, ...]
+    closest_approach: float
+    served: ServedRun | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.robots)
+
+    @property
+    def converged(self) -> bool:
+        return self.convergence_time is not None
+
+    @property
+    def position_set_error(self) -> float:
+        return position_set_error((r.x0 for r in self.robots), (r.x for r in self.robots))
+
+    def succeeded(self) -> bool:
+        """The run did what it is for: it ended sorted and converged."""
+        return self.sorted and self.converged
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-ready dict, keys in the order `--json` has always printed them."""
+        out: dict[str, Any] = {
+            "scenario": self.scenario,
+            "profile": self.profile,
+            "seed": self.seed,
+            "n": self.n,
+            "sorted": self.sorted,
+            "converged": self.converged,
+            "convergence_time": self.convergence_time,
+            "sim_time": self.sim_time,
+            "ticks": self.ticks,
+            "collisions": self.collisions,
+            "position_set_error": self.position_set_error,
+            "robots": [vars(robot).copy() for robot in self.robots],
+            "closest_approach": self.closest_approach,
+        }
+        if self.served is not None:
+            served = self.served
+            timing = served.timing
+            out |= {
+                "run": served.run,
+                "clock": served.clock,
+                "rejected": dict(served.rejected),
+                "rejected_total": served.rejected_total,
+                "late_commands": dict(served.late_commands),
+                "missed_ticks": dict(served.missed_ticks),
+                "robots_lost": served.robots_lost,
+                "robots_joined": served.robots_joined,
+                "timing": {**vars(timing), "obs_to_cmd": vars(timing.obs_to_cmd).copy()},
+            }
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunSummary:
+        """The summary of a dict made by `to_dict` (and perhaps through JSON, where an infinite closest approach
+        became null). ValueError, naming the field, for anything else."""
+        try:
+            served = _served_from_dict(data) if "run" in data else None
+            closest = data["closest_approach"]
+            return cls(
+                scenario=_typed(data, "scenario", str),
+                profile=_typed(data, "profile", str),
+                seed=_typed(data, "seed", int),
+                sorted=_typed(data, "sorted", bool),
+                convergence_time=_typed(data, "convergence_time", float, optional=True),
+                sim_time=_typed(data, "sim_time", float),
+                ticks=_typed(data, "ticks", int),
+                collisions=_typed(data, "collisions", int),
+                robots=tuple(_robot_from_dict(robot) for robot in data["robots"]),
+                closest_approach=math.inf if closest is None else _typed(data, "closest_approach", float),
+                served=served,
+            )
+        except KeyError as error:
+            raise ValueError(f"run summary: missing field {error}") from None
+        except TypeError as error:
+            raise ValueError(f"run summary: {error}") from None
+
+
+def _typed(data: Mapping[str, Any], key: str, kind: type, optional: bool = False) -> Any:
+    value = data[key]
+    if value is None and optional:
+        return None
+    ok = isinstance(value, bool) if kind is bool else isinstance(value, kind) and not isinstance(value, bool)
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if not ok:
+        raise TypeError(f"{key} must be {kind.__name__}, got {value!r}")
+    return value
+
+
+def _robot_from_dict(data: Mapping[str, Any]) -> RobotSummary:
+    if not isinstance(data, Mapping) or set(data) != {"id", "x0", "y0", "x", "y"}:
+        raise TypeError(f"each robot must be {{id, x0, y0, x, y}}, got {data!r}")
+    coordinates = (_typed(data, key, float) for key in ("x0", "y0", "x", "y"))
+    return RobotSummary(_typed(data, "id", int), *coordinates)
+
+
+def _served_from_dict(data: Mapping[str, Any]) -> ServedRun:
+    timing = data["timing"]
+    return ServedRun(
+        run=_typed(data, "run", str),
+        clock=_typed(data, "clock", str),
+        rejected=dict(data["rejected"]),
+        late_commands=dict(data["late_commands"]),
+        missed_ticks=dict(data["missed_ticks"]),
+        robots_lost=_typed(data, "robots_lost", int),
+        robots_joined=_typed(data, "robots_joined", int),
+        timing=Timing(
+            wall_time=_typed(timing, "wall_time", float),
+            ticks_per_second=_typed(timing, "ticks_per_second", float, optional=True),
+            obs_to_cmd=Percentiles(**timing["obs_to_cmd"]),
+            overruns=_typed(timing, "overruns", int),
+        ),
+    )
+
+
+def summarise(
+    scenario: Scenario, initial: WorldState, final: WorldState, monitor: ConvergenceMonitor, closest_approach: float
+) -> RunSummary:
+    """The summary of a run from `initial` to `final` (no server part)."""
     start = {r.id: r for r in initial.robots}
-    robots = [
-        {"id": r.id, "x0": start[r.id].x, "y0": start[r.id].y, "x": r.x, "y": r.y}
+    robots = tuple(
+        RobotSummary(id=r.id, x0=start[r.id].x, y0=start[r.id].y, x=r.x, y=r.y)
         for r in sorted(final.robots, key=lambda r: r.id)
-    ]
-    x0 = sorted(r["x0"] for r in robots)
-    x1 = sorted(r["x"] for r in robots)
-    return {
-        "scenario": scenario.name,
-        "profile": scenario.profile.name,
-        "seed": scenario.seed,
-        "n": scenario.n,
-        "sorted": is_sorted(final),
-        "converged": monitor.converged_at is not None,
-        "convergence_time": monitor.converged_at,
-        "sim_time": final.t,
-        "ticks": final.tick,
-        "collisions": final.collisions,
-        "position_set_error": max((abs(a - b) for a, b in zip(x0, x1, strict=True)), default=0.0),
-        "robots": robots,
-        **extra,
-    }
+    )
+    return RunSummary(
+        scenario=scenario.name,
+        profile=scenario.profile.name,
+        seed=scenario.seed,
+        sorted=is_sorted(final),
+        convergence_time=monitor.converged_at,
+        sim_time=final.t,
+        ticks=final.tick,
+        collisions=final.collisions,
+        robots=robots,
+        closest_approach=closest_approach,
+    )
 
 
-def exit_status(report: dict[str, Any]) -> int:
-    return 0 if report["sorted"] and report["converged"] else 1
+def exit_status(summary: RunSummary) -> int:
+    """0 when the run succeeded, 1 when it did not."""
+    return 0 if summary.succeeded() else 1
