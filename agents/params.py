@@ -11,13 +11,15 @@ from dataclasses import dataclass
 class ControllerParams:
     """Parameters of the sorting controller (Section 4.2, Table 1).
 
-    Distances in metres, speeds in m/s, angles in radians, times in seconds.
+    Distances in metres, speeds in m/s, angles in radians, times in seconds. Every instance is valid: one with
+    a bad value raises ValueError naming every bad field.
     """
 
     # Where the line is and how y' is formed: y' = y - y0 + epsilon.
     y0: float = 0.0
     epsilon: float = 0.0
-    # Drive: "unicycle" steers with Eq. 10-11; "holonomic" (the ideal profile) sets (vx, vy) directly.
+    # Drive: "unicycle" steers with Eq. 10-11; "holonomic" (the ideal profile) sets (vx, vy) directly. The one
+    # setting of the drive: the world drives the bodies by it too.
     drive: str = "unicycle"
     # Table 1.
     max_speed: float = 1.2
@@ -67,6 +69,11 @@ class ControllerParams:
     fiducial_range_noise: float = 0.0
     fiducial_bearing_noise: float = 0.0
     unbiased_squares: bool = True
+
+    def __post_init__(self) -> None:
+        problems = self.validate()
+        if problems:
+            raise ValueError("; ".join(problems))
 
     def validate(self) -> list[str]:
         """Every problem with these values, as messages naming the field (empty when all is well)."""

@@ -669,17 +669,10 @@ def _param_value(name: str, value: Any, path: str, outgoing: bool) -> Any:
     return _Float().dump(value, where)
 
 
-def _params_check(params: ControllerParams, path: str) -> None:
-    problems = params.validate()
-    if problems:
-        raise WireError(f"{path}: invalid controller parameters: {'; '.join(problems)}")
-
-
 def params_to_dict(params: ControllerParams) -> dict[str, Any]:
     """The JSON-ready dict of `params` (every field; an infinite max_speed as "inf"). WireError if invalid."""
     if not isinstance(params, ControllerParams):
         raise WireError(f"params: must be a ControllerParams, got {type(params).__name__}")
-    _params_check(params, "params")
     return {name: _param_value(name, getattr(params, name), "params", outgoing=True) for name in _PARAM_TYPES}
 
 
@@ -692,9 +685,11 @@ def _params_load(data: Any, path: str) -> ControllerParams:
     if isinstance(data, Mapping) and not isinstance(data, dict):
         data = dict(data)
     _fields_in(data, path, tuple(_PARAM_TYPES))
-    params = ControllerParams(**{name: _param_value(name, data[name], path, outgoing=False) for name in _PARAM_TYPES})
-    _params_check(params, path)
-    return params
+    values = {name: _param_value(name, data[name], path, outgoing=False) for name in _PARAM_TYPES}
+    try:
+        return ControllerParams(**values)
+    except ValueError as error:  # ControllerParams validates itself
+        raise WireError(f"{path}: invalid controller parameters: {error}") from None
 
 
 class _Params(_Spec):

@@ -56,7 +56,7 @@ def test_profile_parameters_reach_the_controller() -> None:
     assert controller.fiducial_bearing_noise == 0.1
     assert controller.fiducial_range_noise == loaded.profile.sensors.range_noise
     ideal = sc.from_dict(BASE, profile="ideal").profile
-    assert ideal.controller.drive == ideal.world.drive == "holonomic"
+    assert ideal.controller.drive == "holonomic" and not hasattr(ideal.world, "drive")  # one drive setting
     assert math.isinf(ideal.controller.max_speed) and ideal.controller.fiducial_bearing_noise == 0.0
 
 
@@ -75,6 +75,8 @@ def test_overrides_apply_on_top_of_the_profile() -> None:
         ({**BASE, "controller": {"max_speed": math.nan}}, "controller.max_speed must be float"),
         ({**BASE, "controller": {"max_speed": -1.0}}, "controller.max_speed must be >= 0"),
         ({**BASE, "controller": {"drive": "tank"}}, "controller.drive must be 'unicycle' or 'holonomic'"),
+        ({**BASE, "world": {"drive": "holonomic"}}, "world.drive is not a setting of its own: the world drives"),
+        ({**BASE, "sensors": {"range_noise": -0.1}}, "controller.fiducial_range_noise must be >= 0"),
         ({**BASE, "sensors": {"occlusion": 1}}, "sensors.occlusion must be bool"),
         ({**BASE, "world": {"substeps": 2.5}}, "world.substeps must be int"),
         ({**BASE, "y0": math.nan}, "y0 must be a finite number"),

@@ -315,11 +315,11 @@ def test_params_rejections():
             params_from_dict(data)  # type: ignore[arg-type]
     with pytest.raises(WireError, match="must be a ControllerParams"):
         params_to_dict(good)  # type: ignore[arg-type]
-    reason = "invalid controller parameters: controller.line_gain must be finite"
-    with pytest.raises(WireError, match=re.escape(reason)):
-        params_to_dict(replace(LIFELIKE, line_gain=math.inf))
-    with pytest.raises(WireError, match="invalid controller parameters"):
-        params_to_dict(replace(LIFELIKE, avoid_speed=-1.0))
+    # An invalid ControllerParams cannot be made, so none reaches the wire.
+    with pytest.raises(ValueError, match=re.escape("controller.line_gain must be finite")):
+        replace(LIFELIKE, line_gain=math.inf)
+    with pytest.raises(ValueError, match=re.escape("controller.avoid_speed must be >= 0")):
+        replace(LIFELIKE, avoid_speed=-1.0)
 
 
 @QUICK

@@ -257,7 +257,7 @@ def test_unicycle_speed_and_turn_rate_bounds() -> None:
 
 
 def test_holonomic_drive_moves_sideways_within_the_speed_bound() -> None:
-    scenario = make([0.0], [90.0], world={"drive": "holonomic"})
+    scenario = make([0.0], [90.0], controller={"drive": "holonomic"})
     world = World(scenario)
     world.step({1: Command(1, 0, linear=0.3, lateral=0.4)})  # heading +y: forward is +y, left is -x
     (robot,) = world.state().robots

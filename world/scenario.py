@@ -60,11 +60,11 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class WorldParams:
-    """The world's clock and physics: tick (s), pymunk sub-steps per tick, drive and contacts."""
+    """The world's clock and physics: tick (s), pymunk sub-steps per tick, and contacts. (The bodies' drive is
+    the controller's: `ControllerParams.drive`.)"""
 
     tick: float = 0.1
     substeps: int = 10
-    drive: str = "unicycle"
     collisions: bool = True
 
 
@@ -118,10 +118,8 @@ def ideal_profile() -> Profile:
     """The paper's "idealistic" run: holonomic points, no speed limit, no contacts, exact unoccluded sensing."""
     return Profile(
         name="ideal",
-        world=WorldParams(tick=0.005, substeps=1, drive="holonomic", collisions=False),
-        sensors=SensorParams(
-            fiducial_range=math.inf, range_noise=0.0, bearing_noise=0.0, occlusion=False, laser=False
-        ),
+        world=WorldParams(tick=0.005, substeps=1, collisions=False),
+        sensors=SensorParams(fiducial_range=math.inf, range_noise=0.0, bearing_noise=0.0, occlusion=False, laser=False),
         body=BodyParams(max_speed=math.inf, max_turn_rate=math.inf),
         controller=ControllerParams(
             drive="holonomic",
@@ -148,9 +146,23 @@ def lifelike_profile() -> Profile:
 
 PROFILES = {"ideal": ideal_profile, "lifelike": lifelike_profile}
 _TOP_KEYS = {
-    "name", "description", "profile", "y0", "initial_offset", "epsilon", "seed", "max_time", "robots",
-    "random", "controller", "sensors", "body", "world", "convergence",
+    "name",
+    "description",
+    "profile",
+    "y0",
+    "initial_offset",
+    "epsilon",
+    "seed",
+    "max_time",
+    "robots",
+    "random",
+    "controller",
+    "sensors",
+    "body",
+    "world",
+    "convergence",
 }
+_MOVED = {"world.drive": "the world drives the bodies by controller.drive, the one drive setting"}
 _SECTIONS = {
     "controller": ("controller", ControllerParams),
     "sensors": ("sensors", SensorParams),
@@ -207,6 +219,20 @@ def from_dict(
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         problems.append(f"unknown key(s) {', '.join(unknown)}; known keys are {', '.join(sorted(_TOP_KEYS))}")
+    top = _top_level(data, problems, profile=profile, seed=seed, max_time=max_time)
+    chosen = _profile(data, top["profile"], top["y0"], top["epsilon"], problems)
+    specs = _robots(data, robots, top["seed"], problems)
+    if specs and top["initial_offset"] + top["epsilon"] == 0.0:
+        problems.append("initial_offset + epsilon is 0: every y' starts at 0 and the flow never moves")
+    if problems:
+        raise ScenarioError("; ".join(problems))
+    return Scenario(robots=specs, **{**top, "profile": chosen})
+
+
+def _top_level(
+    data: dict[str, Any], problems: list[str], *, profile: str | None, seed: int | None, max_time: float | None
+) -> dict[str, Any]:
+    """The scenario's own top-level values (command-line overrides first), a problem noted for each bad one."""
 
     def number(key: str, default: float, *, positive: bool = False) -> float:
         value = data.get(key, default)
@@ -227,9 +253,7 @@ def from_dict(
     if profile_name not in PROFILES:
         problems.append(f"unknown profile {profile_name!r}: choose one of {', '.join(PROFILES)}")
         profile_name = "lifelike"
-    y0 = number("y0", 0.0)
-    initial_offset = number("initial_offset", 0.01)
-    epsilon = number("epsilon", 0.0)
+    y0, initial_offset, epsilon = number("y0", 0.0), number("initial_offset", 0.01), number("epsilon", 0.0)
     run_seed = seed if seed is not None else data.get("seed", 1)
     if isinstance(run_seed, bool) or not isinstance(run_seed, int) or run_seed < 0:
         problems.append(f"seed must be a non-negative integer, got {run_seed!r}")
@@ -238,8 +262,21 @@ def from_dict(
     if not (isinstance(run_max_time, int | float) and math.isfinite(run_max_time) and run_max_time > 0):
         problems.append(f"max_time must be a positive number of seconds, got {run_max_time!r}")
         run_max_time = 900.0
+    return {
+        "name": name,
+        "description": description,
+        "profile": profile_name,
+        "y0": y0,
+        "initial_offset": initial_offset,
+        "epsilon": epsilon,
+        "seed": run_seed,
+        "max_time": float(run_max_time),
+    }
 
-    base = PROFILES[profile_name]()
+
+def _profile(data: dict[str, Any], name: str, y0: float, epsilon: float, problems: list[str]) -> Profile:
+    """Profile `name` with the scenario's section overrides, the controller told the line and its sensors' noise."""
+    base = PROFILES[name]()
     sections = {}
     for section, (attr, cls) in _SECTIONS.items():
         overrides = data.get(section, {})
@@ -247,45 +284,39 @@ def from_dict(
             problems.append(f"[{section}] must be a table, got {overrides!r}")
             overrides = {}
         sections[attr] = _override(getattr(base, attr), cls, section, overrides, problems)
-    sections["controller"] = controller = replace(
-        sections["controller"],
-        y0=y0,
-        epsilon=epsilon,
-        fiducial_range_noise=sections["sensors"].range_noise,
-        fiducial_bearing_noise=sections["sensors"].bearing_noise,
-    )
-    problems.extend(controller.validate())
+    sensors = sections["sensors"]
+    told = {
+        "y0": y0,
+        "epsilon": epsilon,
+        "fiducial_range_noise": sensors.range_noise,
+        "fiducial_bearing_noise": sensors.bearing_noise,
+    }
+    sections["controller"] = _replaced(sections["controller"], told, problems)
     world = sections["world"]
-    if world.drive not in ("unicycle", "holonomic"):
-        problems.append(f"world.drive must be 'unicycle' or 'holonomic', got {world.drive!r}")
     if world.tick <= 0 or world.substeps < 1:
         problems.append("world.tick must be > 0 and world.substeps >= 1")
-    if sections["sensors"].laser_samples < 2:
+    if sensors.laser_samples < 2:
         problems.append("sensors.laser_samples must be >= 2")
-    chosen = Profile(name=profile_name, **sections)
+    return Profile(name=name, **sections)
 
-    specs = _robots(data, robots, run_seed, problems)
-    if specs and initial_offset + epsilon == 0.0:
-        problems.append("initial_offset + epsilon is 0: every y' starts at 0 and the flow never moves")
-    if problems:
-        raise ScenarioError("; ".join(problems))
-    return Scenario(
-        name=name,
-        description=description,
-        robots=specs,
-        y0=y0,
-        initial_offset=initial_offset,
-        epsilon=epsilon,
-        profile=chosen,
-        seed=run_seed,
-        max_time=float(run_max_time),
-    )
+
+def _replaced(base: Any, values: dict[str, Any], problems: list[str]) -> Any:
+    """`base` with `values`, or `base` itself with a problem noted if they make it invalid (ControllerParams
+    validates itself)."""
+    try:
+        return replace(base, **values)
+    except ValueError as error:
+        problems.append(str(error))
+        return base
 
 
 def _override(base: Any, cls: type, section: str, overrides: dict[str, Any], problems: list[str]) -> Any:
     known = {f.name: f for f in fields(cls)}
     values = {}
     for key, value in overrides.items():
+        if f"{section}.{key}" in _MOVED:
+            problems.append(f"{section}.{key} is not a setting of its own: {_MOVED[f'{section}.{key}']}")
+            continue
         if key not in known:
             problems.append(f"unknown key {section}.{key}; known keys are {', '.join(sorted(known))}")
             continue
@@ -302,7 +333,7 @@ def _override(base: Any, cls: type, section: str, overrides: dict[str, Any], pro
             problems.append(f"{section}.{key} must be {type(current).__name__}, got {value!r}")
             continue
         values[key] = float(value) if isinstance(current, float) else value
-    return replace(base, **values)
+    return _replaced(base, values, problems)
 
 
 def _robots(data: dict[str, Any], count: int | None, seed: int, problems: list[str]) -> tuple[RobotSpec, ...]:

@@ -78,7 +78,7 @@ class World:
             raise ValueError(f"robot ids must be distinct, got {list(self._ids)}")
         n = len(self._ids)
         self._n = n
-        self._holonomic = self._world.drive == "holonomic"
+        self._holonomic = profile.controller.drive == "holonomic"
         self._rng = np.random.default_rng(np.random.SeedSequence([scenario.seed, NOISE_STREAM]))
 
         self._tick = 0
