@@ -33,7 +33,7 @@ from agents.wire import encode
 from tools.sim import simulate
 from tools.zenoh_args import stop_on_signals
 from world import scenario as scenarios
-from world.monitor import Percentiles
+from world.monitor import Percentiles, RunSummary
 from world.world import World
 
 DEFAULT_ROBOTS = (4, 16, 64)
@@ -117,24 +117,27 @@ def measure(n: int, args: argparse.Namespace, stop: threading.Event) -> dict | N
         if stop.is_set():
             return None
         try:
-            report = json.loads(next(line for line in reversed(out.splitlines()) if line.startswith("{")))
+            line = next(line for line in reversed(out.splitlines()) if line.startswith("{"))
+            report = RunSummary.from_dict(json.loads(line))
+            served = report.served
+            if served is None:
+                raise ValueError("the summary of a run has its server's part")
             with open(stats_path, encoding="utf-8") as stream:
                 samples = json.load(stream)["obs_to_cmd_us"]
         except (StopIteration, OSError, ValueError, KeyError):
             _failed(f"the run of {n} robots", status, err)
             return None
-    timing = report["timing"]
     rtt = Percentiles.of(samples)
     return {
         "n": n,
-        "ticks": report["ticks"],
-        "same_ticks": report["ticks"] == local.ticks,
-        "distributed_rate": timing["ticks_per_second"],
+        "ticks": report.ticks,
+        "same_ticks": report.ticks == local.ticks,
+        "distributed_rate": served.timing.ticks_per_second,
         "sim_rate": sim_rate,
         "rtt_median_us": rtt.median_us,
         "rtt_p99_us": rtt.p99_us,
         "obs_bytes": obs_bytes,
-        "late": sum(report["late_commands"].values()) + sum(report["missed_ticks"].values()),
+        "late": sum(served.late_commands.values()) + sum(served.missed_ticks.values()),
     }
 
 
