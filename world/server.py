@@ -33,7 +33,7 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any, TextIO
+from typing import Any, Protocol
 
 import zenoh
 
@@ -68,10 +68,18 @@ REJECT_REASONS = ("bad_key", "malformed", "id_mismatch", "unknown_robot", "non_f
 robot differs from the key's; the id is not a robot of this scenario; a non-finite value."""
 
 
+class Stream(Protocol):
+    """Where the server's log lines go: a text stream, or anything that writes text (a progress line)."""
+
+    def write(self, text: str, /) -> object: ...
+
+    def flush(self) -> object: ...
+
+
 class _Log:
     """Lines on stderr prefixed "fallin world:", some rate-limited by kind."""
 
-    def __init__(self, stream: TextIO) -> None:
+    def __init__(self, stream: Stream) -> None:
         self.stream = stream
         self._last: dict[str, float] = {}
         self._lock = threading.Lock()
@@ -110,7 +118,7 @@ class WorldServer:
         session: zenoh.Session,
         stop: threading.Event,
         options: ServerOptions = ServerOptions(),
-        log: TextIO = sys.stderr,
+        log: Stream = sys.stderr,
         hooks: tuple[TickHook, ...] = (),
     ) -> None:
         self.scenario = scenario
