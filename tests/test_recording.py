@@ -21,14 +21,15 @@ from pathlib import Path
 import pytest
 import zenoh
 import zenoh_helpers
+from foxglove_client import protobuf_decoder
 from mcap.reader import make_reader
 from mcap.writer import Writer
 from zenoh_helpers import REPO_ROOT, Child, expect_line, kill, start_role, stop
 
 from agents import wire
 from agents.wire import Keys, WorldState
-from tools import bench_record, cli, record_cmd, recording
-from tools.recording import Recorder, Recording, foxglove_scene_schema, scene_update
+from tools import bench_record, cli, record_cmd, recording, scene
+from tools.recording import Recorder, Recording
 
 TIMEOUT = 30.0
 
@@ -186,17 +187,23 @@ def test_recorder_writes_every_message_byte_for_byte(router_port, tmp_path):
     per_channel = sorted(messages, key=lambda m: (m.channel_id, m.sequence))
     assert all(a.log_time <= b.log_time for a, b in itertools.pairwise(per_channel) if a.channel_id == b.channel_id)
 
-    # the derived Foxglove scene, one per world state, with Foxglove's own schema
+    # the derived Foxglove scene, one per world state, protobuf with the schema of Foxglove's SDK
     scenes = by_topic[recording.scene_topic(run)]
     assert len(scenes) == len(expected[keys.world_state])
     scene_channel = next(c for c in summary.channels.values() if c.topic == recording.scene_topic(run))
     scene_schema = summary.schemas[scene_channel.schema_id]
-    assert (scene_schema.name, scene_schema.encoding) == ("foxglove.SceneUpdate", "jsonschema")
-    assert scene_schema.data == foxglove_scene_schema()
-    first = json.loads(scenes[0].data)
-    assert [e["id"] for e in first["entities"]] == [f"robot/{i}" for i in range(1, robots + 1)]
-    assert first["entities"][0]["cubes"][0]["size"] == {"x": 0.44, "y": 0.38, "z": recording.ROBOT_BOX[2]}
-    assert first["entities"][0]["texts"][0]["text"] == "1" and first["entities"][0]["frame_id"] == "world"
+    assert (scene_schema.name, scene_schema.encoding, scene_channel.message_encoding) == (
+        "foxglove.SceneUpdate",
+        "protobuf",
+        "protobuf",
+    )
+    first = protobuf_decoder(scene_schema.name, scene_schema.data)(scenes[0].data)
+    truth = wire.decode(expected[keys.world_state][0], WorldState)
+    assert [e.id for e in first.entities] == [f"robot/{i}" for i in range(1, robots + 1)] + ["start_line"]
+    box = first.entities[0].cubes[0]
+    assert (box.size.x, box.size.y, box.size.z) == (0.44, 0.38, scene.ROBOT_HEIGHT)  # no started event: default
+    assert (box.pose.position.x, box.pose.position.y) == (truth.robots[0].x, truth.robots[0].y)
+    assert first.entities[0].texts[0].text == "1" and first.entities[0].frame_id == "world"
 
     # the publisher's liveliness token
     alive = [json.loads(m.data) for m in by_topic[recording.alive_topic(run)]]
@@ -220,7 +227,9 @@ def test_recorder_writes_every_message_byte_for_byte(router_port, tmp_path):
     assert report["finalized"] and report["complete"] and report["status"] == "finalized"
     counts = {c["topic"]: c["count"] for c in report["channels"]}
     assert {key: counts[key] for key in expected} == sent["counts"]
-    assert all(c["schema_encoding"] == "jsonschema" for c in report["channels"])
+    encodings = {c["topic"]: c["schema_encoding"] for c in report["channels"]}
+    assert encodings.pop(recording.scene_topic(run)) == "protobuf"
+    assert set(encodings.values()) == {"jsonschema"}
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
@@ -337,58 +346,52 @@ def test_a_full_queue_counts_what_it_drops():
 # --- tools/recording.py in-process ---------------------------------------------------------------------------
 
 
-def _conforms(value, schema, path="$") -> list[str]:
-    """Where `value` breaks the parts of JSON Schema Foxglove's schemas use (type, properties, items, oneOf
-    consts, minimum/maximum); extra properties are errors (Foxglove would ignore them silently)."""
-    problems = []
-    kind = schema.get("type")
-    types = {"object": dict, "array": list, "string": str, "boolean": bool, "integer": int, "number": (int, float)}
-    if (kind and not isinstance(value, types[kind])) or (kind in ("integer", "number") and isinstance(value, bool)):
-        return [f"{path}: {type(value).__name__} is not {kind}"]
-    if "minimum" in schema and value < schema["minimum"]:
-        problems.append(f"{path}: below minimum")
-    if "maximum" in schema and value > schema["maximum"]:
-        problems.append(f"{path}: above maximum")
-    if "oneOf" in schema and not any(option.get("const") == value for option in schema["oneOf"]):
-        problems.append(f"{path}: not one of the consts")
-    if kind == "object":
-        for key, item in value.items():
-            if key not in schema.get("properties", {}):
-                problems.append(f"{path}.{key}: not in the schema")
-            else:
-                problems += _conforms(item, schema["properties"][key], f"{path}.{key}")
-    if kind == "array":
-        for i, item in enumerate(value):
-            problems += _conforms(item, schema["items"], f"{path}[{i}]")
-    return problems
+def _decode_scene(update) -> object:
+    return protobuf_decoder(scene.SCENE_SCHEMA.name, scene.SCENE_SCHEMA.data)(update.encode())
 
 
-def test_foxglove_schema_is_foxgloves_scene_update():
-    schema = json.loads(foxglove_scene_schema())
-    assert schema["title"] == "foxglove.SceneUpdate" and "foxglove" in schema["$comment"]
-    entity = schema["properties"]["entities"]["items"]
-    assert entity["title"] == "foxglove.SceneEntity"
-    assert entity["properties"]["cubes"]["items"]["title"] == "foxglove.CubePrimitive"
-    assert entity["properties"]["texts"]["items"]["title"] == "foxglove.TextPrimitive"
-
-
-def test_scene_update_conforms_to_the_foxglove_schema():
+def test_scene_update_draws_the_state_with_the_layout_and_the_sensors():
     state = WorldState(
         tick=3,
         t=0.3,
         robots=(
-            wire.RobotTruth(1, 1.5, -0.25, math.pi / 2, 0.1, 0.0, 0.0),
             wire.RobotTruth(2, 3.0, 0.5, -1.0, 0.0, 0.2, 0.1, active=False),
+            wire.RobotTruth(1, 1.5, -0.25, math.pi / 2, 0.1, 0.0, 0.0),
         ),
     )
-    update = json.loads(scene_update(state, 1_500_000_123))
-    assert _conforms(update, json.loads(foxglove_scene_schema())) == []
-    first = update["entities"][0]
-    assert first["timestamp"] == {"sec": 1, "nsec": 500_000_123}
-    assert first["cubes"][0]["pose"]["position"]["x"] == 1.5
-    quat = first["cubes"][0]["pose"]["orientation"]
-    assert math.isclose(2 * math.atan2(quat["z"], quat["w"]), math.pi / 2)
-    assert [e["texts"][0]["text"] for e in update["entities"]] == ["1", "2"]
+    laser = wire.LaserScan(angle_min=-0.5, angle_increment=0.5, range_max=8.0, ranges=(math.inf, 2.0, math.inf))
+    obs = {1: wire.Observation(1, 3, 0.3, -0.25, math.pi / 2, (wire.Fiducial(2, 1.0, -math.pi / 2),), laser)}
+    layout = scene.Layout(length=0.6, width=0.3, y0=0.25, known=True)
+    update = _decode_scene(scene.scene_update(state, 1_500_000_123, layout, obs, deletions=["robot/9"]))
+    assert [d.id for d in update.deletions] == ["robot/9"]
+    first = update.entities[0]
+    assert (first.timestamp.seconds, first.timestamp.nanos) == (1, 500_000_123)
+    assert first.id == "robot/1" and first.cubes[0].pose.position.x == 1.5
+    assert (first.cubes[0].size.x, first.cubes[0].size.y) == (0.6, 0.3)
+    quat = first.cubes[0].pose.orientation
+    assert math.isclose(2 * math.atan2(quat.z, quat.w), math.pi / 2)
+    assert {kv.key: kv.value for kv in first.metadata} == {"tick": "3", "active": "true"}
+    sight, beams = first.lines  # heading up, the fiducial at -90 deg: 1 m to the right; the one beam straight up
+    assert [(round(p.x, 9), round(p.y, 9)) for p in sight.points] == [(1.5, -0.25), (2.5, -0.25)]
+    assert [(round(p.x, 9), round(p.y, 9)) for p in beams.points] == [(1.5, -0.25), (1.5, 1.75)]
+    assert [e.texts[0].text for e in update.entities[:2]] == ["1", "2"] and not update.entities[1].lines
+    line = update.entities[2]
+    assert line.id == "start_line" and {p.y for p in line.lines[0].points} == {0.25}
+
+
+def test_scene_tracker_takes_the_layout_from_the_started_event_and_deletes_robots_gone():
+    tracker = scene.SceneTracker("unit")
+    keys = Keys("unit")
+    detail = {"robots": [1, 2], "body": {"length": 0.7, "width": 0.2}, "y0": 0.0}
+    tracker.feed(keys.world_events, wire.encode(wire.Event("started", 0, 0.0, detail=detail)))
+    assert tracker.layout == scene.Layout(length=0.7, width=0.2, y0=0.0, known=True)
+    two = WorldState(0, 0.0, (wire.RobotTruth(1, 0, 0, 0, 0, 0, 0), wire.RobotTruth(2, 1, 0, 0, 0, 0, 0)))
+    one = WorldState(1, 0.1, (wire.RobotTruth(1, 0, 0, 0, 0, 0, 0),))
+    assert not _decode_scene(tracker.update(two, 1)).deletions
+    update = _decode_scene(tracker.update(one, 2))
+    assert [d.id for d in update.deletions] == ["robot/2"] and update.entities[0].cubes[0].size.x == 0.7
+    tracker.feed(keys.world_events, wire.encode(wire.Event("started", 0, 0.0, detail={"robots": [1]})))
+    assert tracker.layout == scene.Layout()  # a started event without a footprint: the default again
 
 
 def _small_recording(path: Path, flush_interval: float = 0.5) -> list[tuple[str, bytes]]:

@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("tools.replay_cmd", "republish an MCAP recording with its original pacing"),
     "analyze": ("tools.analyze_cmd", "analyze recorded runs: sorted, convergence, paths; the paper's Fig. 4 plots"),
     "bench-record": ("tools.bench_record", "recorder throughput benchmark: router + recorder + publisher processes"),
+    "view": ("tools.view_cmd", "serve a run live to Foxglove over its WebSocket protocol"),
     "acl": ("tools.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
 }
 

@@ -12,9 +12,11 @@ What a file holds
 * Log time = when the message was received (ns since the Unix epoch; for `fallin sim --record`, the simulated
   time in ns since the start: see the metadata's `clock`). Publish time = the sender's zenoh timestamp (ns), or
   the log time when the sender put none.
-* `fallin/<run>/foxglove/scene`: a `foxglove.SceneUpdate` (the JSON Schema is Foxglove's own, shipped as
-  tools/schemas/foxglove.SceneUpdate.json) derived from each world state: every robot a 0.44 m x 0.38 m box
-  (`CubePrimitive`) in frame "world", with its id as a text label. Open the file in Foxglove and add a 3D panel.
+* `fallin/<run>/foxglove/scene`: a `foxglove.SceneUpdate` derived from each world state by `tools.scene` (the
+  live view's code): every robot a box of the run's footprint in frame "world", with its id as a text label, and
+  the start line. It is protobuf, with the schema Foxglove's SDK gives (schema and message encoding "protobuf").
+  The recorder leaves the sensors (lines of sight, laser) out of it: decoding every observation would cost it its
+  throughput. Open the file in Foxglove and add a 3D panel.
 * `fallin/<run>/alive`: liveliness changes of the run, `{"key": <token key>, "kind": "put" | "delete"}` (schema
   `fallin.alive`, ALIVE_SCHEMA).
 * A metadata record named "fallin": run, clock ("wall" or "sim"), scenario, seed, profile (empty when the
@@ -36,14 +38,12 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import math
 import os
 import shlex
 import sys
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -55,7 +55,7 @@ from mcap.writer import CompressionType, Writer
 
 from agents import wire
 from agents.wire import Keys, WireError, WorldState
-from world.scenario import BodyParams
+from tools.scene import SCENE_ENCODING, SCENE_SCHEMA, SceneTracker, scene_topic
 
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
@@ -64,7 +64,7 @@ CHUNK_SIZE = 4 * 1024 * 1024
 """Largest uncompressed chunk (bytes); chunks are closed sooner by the flush timer."""
 FLUSH_INTERVAL = 0.5
 """Seconds between chunk flushes: the most a killed recorder loses."""
-SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
+SCENE_SCHEMA_NAME = SCENE_SCHEMA.name
 ALIVE_SCHEMA_NAME = "fallin.alive"
 WALL_CLOCK = "wall"
 SIM_CLOCK = "sim"
@@ -81,26 +81,13 @@ ALIVE_SCHEMA: dict[str, Any] = {
     "additionalProperties": False,
 }
 
-_BODY = BodyParams()
-ROBOT_BOX = (_BODY.length, _BODY.width, 0.25)
-"""Size of a robot's box in the scene (m): the Pioneer's footprint, and a height."""
-
 
 class RecordingError(Exception):
     """A file that is not a readable fallin recording; the message is one line a user can act on."""
 
 
-def scene_topic(run: str) -> str:
-    return f"{Keys(run).prefix}/foxglove/scene"
-
-
 def alive_topic(run: str) -> str:
     return f"{Keys(run).prefix}/alive"
-
-
-def foxglove_scene_schema() -> bytes:
-    """Foxglove's JSON Schema of foxglove.SceneUpdate, byte for byte as shipped in tools/schemas."""
-    return (resources.files("tools") / "schemas" / "foxglove.SceneUpdate.json").read_bytes()
 
 
 def alive_schema_bytes() -> bytes:
@@ -112,66 +99,6 @@ def alive_payload(key: str, kind: str) -> bytes:
     if kind not in ("put", "delete"):
         raise ValueError(f"liveliness kind must be put or delete, not {kind!r}")
     return json.dumps({"key": str(key), "kind": kind}, separators=(",", ":")).encode()
-
-
-def _time(ns: int) -> dict[str, int]:
-    ns = max(int(ns), 0)
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-
-def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
-    return {"r": r, "g": g, "b": b, "a": a}
-
-
-def _pose(x: float, y: float, z: float, heading: float) -> dict[str, Any]:
-    half = heading / 2.0
-    return {
-        "position": {"x": x, "y": y, "z": z},
-        "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)},
-    }
-
-
-def scene_update(state: WorldState, stamp_ns: int) -> bytes:
-    """A foxglove.SceneUpdate (JSON) showing `state`: one entity per robot, a box and its id as a label."""
-    length, width, height = ROBOT_BOX
-    stamp = _time(stamp_ns)
-    entities = []
-    for robot in sorted(state.robots, key=lambda r: r.id):
-        color = _color(0.16, 0.47, 0.85) if robot.active else _color(0.55, 0.55, 0.55)
-        entities.append(
-            {
-                "timestamp": stamp,
-                "frame_id": "world",
-                "id": f"robot/{robot.id}",
-                "lifetime": {"sec": 0, "nsec": 0},
-                "frame_locked": False,
-                "metadata": [{"key": "active", "value": "true" if robot.active else "false"}],
-                "arrows": [],
-                "cubes": [
-                    {
-                        "pose": _pose(robot.x, robot.y, height / 2, robot.heading),
-                        "size": {"x": length, "y": width, "z": height},
-                        "color": color,
-                    }
-                ],
-                "spheres": [],
-                "cylinders": [],
-                "lines": [],
-                "triangles": [],
-                "texts": [
-                    {
-                        "pose": _pose(robot.x, robot.y, height + 0.15, 0.0),
-                        "billboard": True,
-                        "font_size": 14.0,
-                        "scale_invariant": True,
-                        "color": _color(1.0, 1.0, 1.0),
-                        "text": str(robot.id),
-                    }
-                ],
-                "models": [],
-            }
-        )
-    return json.dumps({"deletions": [], "entities": entities}, separators=(",", ":")).encode()
 
 
 def versions() -> dict[str, str]:
@@ -231,6 +158,7 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self._stream: BinaryIO = open(self.path, "wb" if overwrite else "xb")  # noqa: SIM115 - closed in close()
         self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._scene = SceneTracker(run, sensors=False)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._closed = False
@@ -243,10 +171,10 @@ class Recorder:
     def total(self) -> int:
         return sum(self.counts.values())
 
-    def _schema(self, name: str, data: bytes) -> int:
+    def _schema(self, name: str, data: bytes, encoding: str = SCHEMA_ENCODING) -> int:
         schema_id = self._schemas.get(name)
         if schema_id is None:
-            schema_id = self._schemas[name] = self._writer.register_schema(name, SCHEMA_ENCODING, data)
+            schema_id = self._schemas[name] = self._writer.register_schema(name, encoding, data)
         return schema_id
 
     def _channel(self, topic: str) -> int:
@@ -255,7 +183,9 @@ class Recorder:
             return channel_id
         kind = self.keys.channel_kind(topic)
         if topic == scene_topic(self.keys.run):
-            schema_id, encoding, meta = self._schema(SCENE_SCHEMA_NAME, foxglove_scene_schema()), "json", {}
+            schema = SCENE_SCHEMA
+            schema_id = self._schema(schema.name, schema.data, schema.encoding)
+            encoding, meta = SCENE_ENCODING, {}
         elif topic == alive_topic(self.keys.run):
             schema_id, encoding, meta = self._schema(ALIVE_SCHEMA_NAME, alive_schema_bytes()), "json", {}
         elif kind is not None:
@@ -279,13 +209,16 @@ class Recorder:
         log time). A world state also yields its Foxglove scene."""
         publish = log_time if publish_time is None else publish_time
         self._add(key, bytes(payload), log_time, publish)
+        if self.scene:
+            self._scene.feed(key, payload)
         if self.scene and key == self.keys.world_state:
             try:
                 state = wire.decode(payload, WorldState)
             except WireError:
                 state = None
             if state is not None:
-                self._add(scene_topic(self.keys.run), scene_update(state, publish), log_time, publish)
+                update = self._scene.update(state, publish).encode()
+                self._add(scene_topic(self.keys.run), update, log_time, publish)
         self.maybe_flush()
 
     def write_alive(self, key: str, kind: str, log_time: int) -> None:
@@ -585,6 +518,7 @@ class SimRecording:
     the tick, and a "finished" event carrying the summary at the end. It only reads what it is given."""
 
     def __init__(self, path: str | os.PathLike[str], run: str, scenario: Any, *, argv: list[str] | None = None) -> None:
+        from world.scenario import drawing
         from world.world import World  # only the sim needs the physics
 
         self.keys = Keys(run)
@@ -607,7 +541,12 @@ class SimRecording:
             "started",
             tick=initial.tick,
             t=initial.t,
-            detail={"scenario": scenario.name, "profile": scenario.profile.name, "seed": scenario.seed},
+            detail={
+                "scenario": scenario.name,
+                "profile": scenario.profile.name,
+                "seed": scenario.seed,
+                **drawing(scenario),
+            },
         )
         self._last = sim_time_ns(initial.t)
         self.recorder.write(self.keys.world_events, wire.encode(started), self._last)

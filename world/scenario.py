@@ -114,6 +114,13 @@ class Scenario:
         return len(self.robots)
 
 
+def drawing(scenario: Scenario) -> dict[str, Any]:
+    """What a viewer needs to draw the run and cannot see in the world state: the body footprint (m) and the y
+    of the start line. The world puts it in its "started" event (`tools.scene.layout_from_event` reads it)."""
+    body = scenario.profile.body
+    return {"body": {"length": body.length, "width": body.width}, "y0": scenario.y0}
+
+
 def ideal_profile() -> Profile:
     """The paper's "idealistic" run: holonomic points, no speed limit, no contacts, exact unoccluded sensing."""
     return Profile(

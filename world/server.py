@@ -55,7 +55,7 @@ from agents.wire import (
     params_to_dict,
 )
 from world.loop import TickLoop
-from world.scenario import Scenario
+from world.scenario import Scenario, drawing
 
 CLOCKS = ("lockstep", "realtime")
 CLAIM_HOLD = 5.0
@@ -466,7 +466,8 @@ class WorldServer:
                 return 1, None
             wall_start = time.monotonic()
             if started:
-                self._event("started", detail={"robots": list(self.ids), "clock": options.clock})
+                detail = {"robots": list(self.ids), "clock": options.clock, **drawing(self.scenario)}
+                self._event("started", detail=detail)
                 self.log(f"run {keys.run} started: robots {_ids_text(self.ids)} alive")
                 if options.clock == "lockstep":
                     while self.loop.running and self._tick_lockstep():

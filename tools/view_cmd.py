@@ -1,0 +1,222 @@
+"""Serve a run live to Foxglove: a zenoh client of the run, and a Foxglove WebSocket server (foxglove-sdk).
+
+    fallin view --run R [--port 8765] [--host 127.0.0.1] [--scene-rate HZ] [zenoh flags]
+
+Open Foxglove, "Open connection", "Foxglove WebSocket", and the address it prints once ready (`fallin view: ready
+ws://HOST:PORT run R`, on stdout). Channels, named as in a recording of the run (so one layout serves both):
+
+* `fallin/R/foxglove/scene` (foxglove.SceneUpdate, see tools/scene.py): each robot a box of the run's footprint
+  with its id, its current fiducial lines of sight and laser returns, and the start line. Drawn from the latest
+  world state at most --scene-rate times a second, and always from the last one.
+* `fallin/R/world/state`, `fallin/R/world/events`, `fallin/R/robot/<id>/status`: the run's own messages, their
+  bytes as they came, with the wire's JSON Schemas. Plot `fallin/R/world/state.robots[:]{id==3}.x` for robot 3's
+  x(t), `.y` for y(t); `fallin/R/robot/3/status.state` is its controller state.
+* `fallin/R/foxglove/log` (foxglove.Log): a line per event and per change of a robot's controller state.
+
+It follows the run name, not one run: started before the run, it waits for it; the run's end leaves the last
+picture up; a new run of that name (or a `fallin replay --run R`) is drawn afresh from its "started" event, which
+also gives the body footprint (`tools.scene.layout_from_event`). Joined after that event, it draws the default
+footprint and says so. A slow or vanished WebSocket client loses messages (the SDK drops the oldest it has queued
+for that client); the zenoh side never waits for it.
+
+Exit status: 0 on SIGINT/SIGTERM, 1 zenoh could not open or the port is taken, 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+
+import foxglove
+import zenoh
+from foxglove.channels import LogChannel, SceneUpdateChannel
+from foxglove.messages import Log, LogLevel, Timestamp
+
+from agents import wire
+from agents.wire import Event, Keys, Status, WireError, WorldState, check_run
+from tools.scene import SceneTracker, scene_topic
+from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
+
+DEFAULT_PORT = 8765
+DEFAULT_SCENE_RATE = 20.0
+RELAYED = ("world_state", "event", "status")
+"""Wire types passed on to Foxglove as they came."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run", required=True, help="the run to show (its keys are fallin/RUN/**)")
+    parser.add_argument("--host", default="127.0.0.1", help="address the WebSocket server binds (default 127.0.0.1)")
+    parser.add_argument(
+        "--port", type=int, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free one)"
+    )
+    parser.add_argument(
+        "--scene-rate",
+        type=float,
+        default=DEFAULT_SCENE_RATE,
+        metavar="HZ",
+        help=f"most scenes drawn per second (default {DEFAULT_SCENE_RATE:g})",
+    )
+    add_zenoh_arguments(parser)
+
+
+def say(text: str) -> None:
+    sys.stderr.write(f"fallin view: {text}\n")
+    sys.stderr.flush()
+
+
+def log_topic(run: str) -> str:
+    return f"{Keys(run).prefix}/foxglove/log"
+
+
+class LiveView:
+    """The run's messages (`on_sample`, on zenoh's threads) turned into Foxglove channels of `context`; the scene
+    is drawn on the thread that runs `draw`, from the latest world state."""
+
+    def __init__(self, run: str, context: foxglove.Context, scene_rate: float) -> None:
+        self.keys = Keys(run)
+        self.context = context
+        self.period = 1.0 / scene_rate
+        self.scene = SceneUpdateChannel(scene_topic(run), context=context)
+        self.log = LogChannel(log_topic(run), context=context)
+        self.tracker = SceneTracker(run)
+        self.relays: dict[str, foxglove.Channel] = {}
+        self.states: dict[int, str] = {}
+        self.scenes = 0
+        self._pending: tuple[bytes, int] | None = None
+        self._cond = threading.Condition()
+
+    def _relay(self, key: str, kind: str) -> foxglove.Channel:
+        channel = self.relays.get(key)
+        if channel is None:
+            channel = self.relays[key] = foxglove.Channel(key, schema=wire.SCHEMAS[kind], context=self.context)
+        return channel
+
+    def _line(self, text: str, now: int, level: LogLevel = LogLevel.Info) -> None:
+        stamp = Timestamp(sec=now // 1_000_000_000, nsec=now % 1_000_000_000)
+        self.log.log(Log(timestamp=stamp, level=level, message=text, name=self.keys.run), log_time=now)
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        now = time.time_ns()
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        kind = self.keys.channel_kind(key)
+        if kind in RELAYED:
+            with self._cond:  # one thread at a time creates a channel
+                channel = self._relay(key, kind)
+            channel.log(payload, log_time=now)
+        with self._cond:
+            self.tracker.feed(key, payload)
+            if kind == "world_state":
+                self._pending = (payload, now)
+                self._cond.notify_all()
+        if kind == "event":
+            self._on_event(payload, now)
+        elif kind == "status":
+            self._on_status(payload, now)
+
+    def _on_event(self, payload: bytes, now: int) -> None:
+        try:
+            event = wire.decode(payload, Event)
+        except WireError as error:
+            self._line(f"undecodable event: {error}", now, LogLevel.Warning)
+            return
+        about = f" robot {event.robot}" if event.robot is not None else ""
+        self._line(f"{event.kind}{about} at t={event.t:.2f} s (tick {event.tick})", now)
+        if event.kind == "started":
+            with self._cond:
+                self.states.clear()
+                known = self.tracker.layout.known
+            if not known:
+                self._line("the started event carries no body footprint: drawing the default", now, LogLevel.Warning)
+
+    def _on_status(self, payload: bytes, now: int) -> None:
+        try:
+            status = wire.decode(payload, Status)
+        except WireError:
+            return
+        with self._cond:
+            before = self.states.get(status.robot)
+            self.states[status.robot] = status.state
+        if before != status.state:
+            self._line(f"robot {status.robot}: {before or '-'} -> {status.state} ({status.role})", now)
+
+    def draw(self, stop: threading.Event) -> None:
+        """Until `stop`: draw the latest world state, at most once per period."""
+        while not stop.is_set():
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending is not None or stop.is_set(), timeout=0.5)
+                pending, self._pending = self._pending, None
+                update = None
+                if pending is not None:
+                    try:
+                        state = wire.decode(pending[0], WorldState)
+                        update = self.tracker.update(state, pending[1])
+                    except WireError:
+                        update = None
+            if update is not None:
+                self.scene.log(update, log_time=pending[1])
+                self.scenes += 1
+            if pending is not None:
+                stop.wait(self.period)
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+
+def _check(args: argparse.Namespace) -> str | None:
+    """What is wrong with the arguments, or None."""
+    try:
+        check_run(args.run)
+    except WireError as error:
+        return str(error)
+    if not 0 <= args.port <= 65535:
+        return f"--port must be in 0..65535, got {args.port}"
+    if not (math.isfinite(args.scene_rate) and args.scene_rate > 0):
+        return f"--scene-rate must be a positive number, got {args.scene_rate!r}"
+    return None
+
+
+def serve(args: argparse.Namespace, stop: threading.Event) -> int:
+    """Open the zenoh session and the WebSocket server, print the ready line, serve until `stop`."""
+    context = foxglove.Context()
+    view = LiveView(args.run, context, args.scene_rate)
+    with open_session(args) as session:
+        try:
+            server = foxglove.start_server(name=f"fallin {args.run}", host=args.host, port=args.port, context=context)
+        except Exception as error:  # the SDK raises its own error types (e.g. the port is taken)
+            say(f"cannot serve on {args.host}:{args.port}: {error}")
+            return 1
+        drawer = threading.Thread(target=view.draw, args=(stop,), name="fallin-view-draw", daemon=True)
+        subscriber = session.declare_subscriber(view.keys.all, zenoh.handlers.Callback(view.on_sample))
+        try:
+            drawer.start()
+            print(f"fallin view: ready ws://{args.host}:{server.port} run {args.run}", flush=True)
+            stop.wait()
+        finally:
+            subscriber.undeclare()
+            view.wake()
+            drawer.join(timeout=5)
+            server.stop()
+    say(f"run {args.run}: {view.scenes} scenes drawn")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    problem = _check(args)
+    if problem is not None:
+        say(problem)
+        return 2
+    with stop_on_signals() as stop:
+        try:
+            return serve(args, stop)
+        except ZenohConfigError as error:
+            say(str(error))
+            return 2
+        except ZenohOpenError as error:
+            say(str(error))
+            return 1
