@@ -2,7 +2,8 @@
 Foxglove's schemas that tests of recordings share.
 
 The protocol (github.com/foxglove/ws-protocol, docs/spec.md), as far as a subscriber needs it: the client asks
-for the subprotocol "foxglove.websocket.v1"; the server sends JSON text frames `{"op": "serverInfo", ...}` and
+for the subprotocol "foxglove.sdk.v1" (the SDK's server answers the older name of the same protocol,
+"foxglove.websocket.v1", with HTTP 400); the server sends JSON text frames `{"op": "serverInfo", ...}` and
 `{"op": "advertise", "channels": [{"id", "topic", "encoding", "schemaName", "schema", "schemaEncoding"}]}` (a
 protobuf schema is a base64 FileDescriptorSet), `{"op": "unadvertise", "channelIds": [...]}`; the client sends
 `{"op": "subscribe", "subscriptions": [{"id": <its subscription id>, "channelId": <channel id>}]}`; then each
@@ -13,6 +14,7 @@ payload.
 from __future__ import annotations
 
 import base64
+import contextlib
 import itertools
 import json
 import struct
@@ -26,7 +28,7 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-SUBPROTOCOL = "foxglove.websocket.v1"
+SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01
 _HEADER = struct.Struct("<BIQ")
 
@@ -61,7 +63,10 @@ class FoxgloveClient:
     closed: bool = False
 
     def __post_init__(self) -> None:
-        self._ws = connect(self.url, subprotocols=[SUBPROTOCOL], open_timeout=self.timeout, max_size=None)
+        self._stack = contextlib.ExitStack()  # websockets wants connect() used as a context manager
+        self._ws = self._stack.enter_context(
+            connect(self.url, subprotocols=[SUBPROTOCOL], open_timeout=self.timeout, max_size=None)
+        )
         self._cond = threading.Condition()
         self._ids = itertools.count(1)
         self._subscriptions: dict[int, tuple[str, Callable[[bytes], Any]]] = {}
@@ -142,5 +147,5 @@ class FoxgloveClient:
         self._thread.join(timeout=self.timeout)
 
     def close(self) -> None:
-        self._ws.close()
+        self._stack.close()
         self._thread.join(timeout=self.timeout)

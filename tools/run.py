@@ -49,6 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--record", metavar="OUT.mcap", help="also record the run into an MCAP file (a `fallin record` process)"
     )
+    parser.add_argument(
+        "--view", action="store_true", help="also serve the run live to Foxglove (a `fallin view` process)"
+    )
+    parser.add_argument(
+        "--view-port", type=int, default=8765, metavar="P", help="the live view's WebSocket port (default 8765)"
+    )
     add_run_arguments(parser)
 
 
@@ -90,6 +96,7 @@ class Orchestra:
         self.world: subprocess.Popen | None = None
         self.robots: dict[int, subprocess.Popen] = {}
         self.recorder: subprocess.Popen | None = None
+        self.view: subprocess.Popen | None = None
         self.endpoint = ""
 
     def _spawn(self, argv: list[str], stdout=None, stderr=None) -> subprocess.Popen:
@@ -128,27 +135,43 @@ class Orchestra:
         say("the zenoh router did not start")
         return False
 
+    def _start_helper(
+        self, argv: list[str], what: str, ready_prefix: str, on_stdout: bool
+    ) -> tuple[subprocess.Popen, bool]:
+        """Start `argv` and wait for its line starting with `ready_prefix` (on its stdout if `on_stdout`, else on its
+        stderr). All its output goes to our stderr: stdout carries only the world's summary. The process, and
+        whether it got ready."""
+        pipe = {"stdout": subprocess.PIPE} if on_stdout else {"stdout": sys.stderr.fileno(), "stderr": subprocess.PIPE}
+        proc = self._spawn(argv, **pipe)
+        ready = threading.Event()
+        stream = proc.stdout if on_stdout else proc.stderr
+        threading.Thread(
+            target=_forward_lines, args=(stream, ready, ready_prefix), name=f"fallin-run-{what}", daemon=True
+        ).start()
+        deadline = time.monotonic() + ROUTER_READY_TIMEOUT
+        while not ready.wait(0.25):
+            if self.stop.is_set() or proc.poll() is not None or time.monotonic() > deadline:
+                break
+        started = ready.is_set() and proc.poll() is None
+        if not started and not self.stop.is_set():
+            say(f"the {what} did not start (status {proc.poll()})")
+        return proc, started
+
     def _start_recorder(self) -> bool:
-        """`fallin record OUT --run NAME` on the run's router, once it is subscribed (its ready line). Its output goes
-        to stderr: stdout carries only the world's summary. It ends by itself on the world's "finished" event."""
+        """`fallin record OUT --run NAME` on the run's router, once it is subscribed (its ready line). It ends by
+        itself on the world's "finished" event."""
         sc = self.scenario
         argv = ["record", self.args.record, "--run", self.name, "--connect", self.endpoint]
         for key, value in (("scenario", sc.name), ("profile", sc.profile.name), ("seed", sc.seed)):
             argv += ["--metadata", f"{key}={value}"]
-        self.recorder = self._spawn(argv, stdout=sys.stderr.fileno(), stderr=subprocess.PIPE)
-        ready = threading.Event()
-        threading.Thread(
-            target=_forward_lines, args=(self.recorder.stderr, ready), name="fallin-run-recorder", daemon=True
-        ).start()
-        deadline = time.monotonic() + ROUTER_READY_TIMEOUT
-        while not ready.wait(0.25):
-            if self.stop.is_set() or self.recorder.poll() is not None or time.monotonic() > deadline:
-                break
-        if ready.is_set() and self.recorder.poll() is None:
-            return True
-        if not self.stop.is_set():
-            say(f"the recorder did not start (status {self.recorder.poll()})")
-        return False
+        self.recorder, started = self._start_helper(argv, "recorder", "fallin record: ready", on_stdout=False)
+        return started
+
+    def _start_view(self) -> bool:
+        """`fallin view --run NAME` on the run's router, once it serves (its ready line names the address)."""
+        argv = ["view", "--run", self.name, "--connect", self.endpoint, "--port", str(self.args.view_port)]
+        self.view, started = self._start_helper(argv, "view", "fallin view: ready", on_stdout=True)
+        return started
 
     def _world_argv(self) -> list[str]:
         a = self.args
@@ -173,6 +196,8 @@ class Orchestra:
         if not self._start_router():
             return 0 if self.stop.is_set() else 1
         if self.args.record and not self._start_recorder():
+            return 0 if self.stop.is_set() else 1
+        if self.args.view and not self._start_view():
             return 0 if self.stop.is_set() else 1
         if self.stop.is_set():
             return 0
@@ -224,6 +249,8 @@ class Orchestra:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.recorder.wait(timeout=0 if self.stop.is_set() else STOP_GRACE)
             _stop(self.recorder, "recorder", grace=WORLD_GRACE)
+        if self.view is not None:
+            _stop(self.view, "view")
         if self.router is not None:
             _stop(self.router, "router")
         if self.pgid:
@@ -246,14 +273,14 @@ def _pump(stream, lines: queue.Queue) -> None:
     lines.put(None)
 
 
-def _forward_lines(stream, ready: threading.Event) -> None:
-    """Copy the recorder's stderr to ours, line by line; set `ready` on its ready line (and at EOF)."""
+def _forward_lines(stream, ready: threading.Event, ready_prefix: str) -> None:
+    """Copy a helper's output to our stderr, line by line; set `ready` on its ready line (and at EOF)."""
     with stream:
         for line in stream:
             text = line.decode("utf-8", "replace")
             sys.stderr.write(text)
             sys.stderr.flush()
-            if text.startswith("fallin record: ready"):
+            if text.startswith(ready_prefix):
                 ready.set()
     ready.set()
 

@@ -83,6 +83,8 @@ class LiveView:
         self.log = LogChannel(log_topic(run), context=context)
         self.tracker = SceneTracker(run)
         self.relays: dict[str, foxglove.Channel] = {}
+        for key in (self.keys.world_state, self.keys.world_events):  # advertised before the run starts
+            self._relay(key, self.keys.channel_kind(key))
         self.states: dict[int, str] = {}
         self.scenes = 0
         self._pending: tuple[bytes, int] | None = None

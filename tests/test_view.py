@@ -1,0 +1,179 @@
+"""The live view: `fallin view` (and `fallin run --view`) served to a plain Foxglove WebSocket client.
+
+Real processes over 127.0.0.1 on ports the test picks: `fallin run` with its router, world and robots, or a router
+of our own with `fallin view` and `fallin replay`. The client (tests/foxglove_client.py) speaks the protocol
+itself and decodes the SDK's protobuf SceneUpdates with the schema the channel advertises. What the scene shows is
+checked against the run's own world states, from a recording of the same run. Waits are on lines, process exits
+and received messages, never sleeps. The `processes` fixture fails a test that leaves any process behind.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+from pathlib import Path
+
+import pytest
+from foxglove_client import FoxgloveClient, Received
+from test_distributed import (  # noqa: F401 - processes: a fixture
+    Proc,
+    converging,
+    final_positions,
+    processes,
+    stop,
+)
+
+from agents import wire
+from agents.wire import Keys, WorldState
+from tools.recording import Recording
+from tools.scene import scene_topic
+from tools.zenoh_args import free_port
+
+BODY = (0.6, 0.3)
+"""A footprint no built-in profile has, so that a box of this size can only come from the scenario."""
+SCENARIO = """\
+name = "view-test"
+description = "paper-a with an unusual body, for the live view's tests"
+profile = "lifelike"
+max_time = 900
+robots = [{{ id = 1, x = 2.0 }}, {{ id = 2, x = 6.0 }}, {{ id = 3, x = 1.0 }}{extra}]
+
+[body]
+length = {length}
+width = {width}
+"""
+
+
+def scenario_file(tmp_path: Path, body: tuple[float, float] = BODY, robots: int = 3) -> Path:
+    extra = ", { id = 4, x = 3.0 }" if robots == 4 else ""
+    path = tmp_path / f"view-{robots}-{body[0]}.toml"
+    path.write_text(SCENARIO.format(extra=extra, length=body[0], width=body[1]))
+    return path
+
+
+def address(proc: Proc, stream: str) -> str:
+    """The ws:// address of the view's ready line (stdout of `fallin view`, stderr of `fallin run --view`)."""
+    return proc.expect(r"fallin view: ready (ws://\S+) run \S+", stream=stream, timeout=60).group(1)
+
+
+def boxes(item: Received) -> dict[int, tuple[float, float, float, float]]:
+    """Robot id -> (x, y, length, width) of each box in a received scene."""
+    out = {}
+    for entity in item.message.entities:
+        if entity.id.startswith("robot/"):
+            (cube,) = entity.cubes
+            out[int(entity.id.split("/")[1])] = (cube.pose.position.x, cube.pose.position.y, cube.size.x, cube.size.y)
+    return out
+
+
+def tick(item: Received) -> int:
+    entity = next(e for e in item.message.entities if e.id.startswith("robot/"))
+    return int({kv.key: kv.value for kv in entity.metadata}["tick"])
+
+
+def recorded_states(path: Path, run: str) -> dict[int, WorldState]:
+    """Tick -> world state, as recorded."""
+    messages = Recording(path).messages({Keys(run).world_state})
+    states = (wire.decode(message.data, WorldState) for _, message in messages)
+    return {state.tick: state for state in states}
+
+
+def test_view_draws_a_live_run_as_its_world_states_say(processes, tmp_path):  # noqa: F811
+    run_name, port, record = "live-view", free_port(), tmp_path / "live.mcap"
+    run = processes.start(
+        "run", "--scenario", str(scenario_file(tmp_path)), "--run", run_name, "--clock", "realtime", "--rate", "2",
+        "--max-time", "8", "--record", str(record), "--view", "--view-port", str(port),
+    )  # fmt: skip
+    client = FoxgloveClient(address(run, "err"))
+    try:
+        assert client.subprotocol == "foxglove.sdk.v1"
+        topic = scene_topic(run_name)
+        channel = client.subscribe(topic)
+        assert (channel["schemaName"], channel["encoding"]) == ("foxglove.SceneUpdate", "protobuf")
+        events = client.subscribe(Keys(run_name).world_events)
+        assert events["encoding"] == "json" and events["schemaName"] == "fallin.event"
+        client.wait(lambda: any(m.message["kind"] == "finished" for m in client.messages(events["topic"])), "finished")
+        assert run.finish() in (0, 1), run.err[-20:]
+        states = recorded_states(record, run_name)
+        end = max(states)
+        client.wait(lambda: client.messages(topic) and tick(client.messages(topic)[-1]) == end, "the last state")
+        scenes = client.messages(topic)
+    finally:
+        client.close()
+    assert len(scenes) >= 5 and end >= 70
+    for scene in scenes:  # each box where the world state of its tick has the robot, of the scenario's size
+        state = states[tick(scene)]
+        assert boxes(scene) == {r.id: (r.x, r.y, *BODY) for r in state.robots}
+    first, last = boxes(scenes[0]), boxes(scenes[-1])
+    assert max(math.dist(first[i][:2], last[i][:2]) for i in first) > 0.1  # the boxes moved
+    sensing = [e for s in scenes for e in s.message.entities if e.id.startswith("robot/") and e.lines]
+    assert sensing, "no scene showed a line of sight or a laser return"
+
+
+def test_view_follows_replays_into_its_run_name(processes, tmp_path):  # noqa: F811
+    recordings = []
+    for name, robots, body in (("first", 4, BODY), ("second", 3, (0.5, 0.25))):
+        path = tmp_path / f"{name}.mcap"
+        scenario = scenario_file(tmp_path, body, robots)
+        sim = processes.start("sim", "--scenario", str(scenario), "--max-time", "6", "--record", str(path))
+        assert sim.finish() in (0, 1)
+        recordings.append((path, robots, body))
+    router, endpoint = processes.router()
+    view = processes.start("view", "--run", "watched", "--connect", endpoint, "--port", str(free_port()))
+    client = FoxgloveClient(address(view, "out"))  # before any run of that name exists
+    try:
+        topic = scene_topic("watched")
+        client.subscribe(topic)
+        for path, _robots, body in recordings:
+            final = recorded_states(path, "sim")
+            final = final[max(final)]
+            replay = processes.start("replay", str(path), "--run", "watched", "--rate", "5", "--connect", endpoint)
+            assert replay.finish() == 0, replay.err[-10:]
+            client.wait(lambda f=final: client.messages(topic) and tick(client.messages(topic)[-1]) == f.tick, "end")
+            last = client.messages(topic)[-1]
+            assert boxes(last) == {r.id: (r.x, r.y, *body) for r in final.robots}  # the recorded final positions
+        # the second run has no robot 4: its first scene deleted the first run's
+        assert [[d.id for d in m.message.deletions] for m in client.messages(topic) if m.message.deletions] == [
+            ["robot/4"]
+        ]
+    finally:
+        client.close()
+    assert stop(view) == 0
+    assert view.finish() == 0 and any("scenes drawn" in line for line in view.err)
+    assert stop(router) == 0
+
+
+def test_a_client_that_vanishes_does_not_disturb_the_run(processes):  # noqa: F811
+    case = converging("lifelike", 4, min_ticks=300)
+    run = processes.start("run", *case.args(), "--json", "--view", "--view-port", str(free_port()))
+    url = address(run, "err")
+    leaver, stayer = FoxgloveClient(url), FoxgloveClient(url)
+    topic = scene_topic(run.expect(r"fallin run: run (\S+) on ").group(1))
+    try:
+        for client in (leaver, stayer):
+            client.subscribe(topic)
+        leaver.wait(lambda: leaver.messages(topic), "a first scene")
+        left_at = tick(leaver.messages(topic)[-1])
+        leaver.drop()  # mid-stream, without a closing handshake
+        stayer.wait(lambda: stayer.messages(topic) and tick(stayer.messages(topic)[-1]) > left_at, "later scenes")
+        assert run.finish() == 0, run.err[-20:]
+    finally:
+        stayer.close()
+    assert final_positions(run.summary()) == final_positions(case.report)  # lockstep: `fallin sim`, float for float
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_stopping_a_run_with_a_view_leaves_nothing_behind(processes, tmp_path, sig):  # noqa: F811
+    run = processes.start(
+        "run", "--scenario", str(scenario_file(tmp_path)), "--clock", "realtime", "--view", "--view-port",
+        str(free_port()),
+    )  # fmt: skip
+    client = FoxgloveClient(address(run, "err"))
+    run_name = run.expect(r"fallin run: run (\S+) on ").group(1)
+    try:
+        client.subscribe(scene_topic(run_name))
+        client.wait(lambda: client.messages(scene_topic(run_name)), "a scene")
+        assert stop(run, sig) == 0
+        client.wait(lambda: client.closed, "the view to go")
+    finally:
+        client.close()
