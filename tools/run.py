@@ -11,6 +11,10 @@ period is killed, nothing is left behind, and the exit status is 0.
 This command opens no zenoh session itself: it only starts and stops processes (`python -m tools.cli ...`), all
 in one new process group, so a Ctrl-C at the terminal reaches this process alone and it stops the others in order.
 Several runs at once do not interfere: each has its own port and its own run name.
+
+--record OUT.mcap adds a `fallin record` process and --view a `fallin view` (the live view in Foxglove, on
+--view-port), both started and ready before the world; the view's ready line, with the address to open, is
+forwarded to stderr.
 """
 
 from __future__ import annotations
