@@ -13,8 +13,10 @@ import math
 import signal
 from pathlib import Path
 
+import foxglove
 import pytest
-from foxglove_client import FoxgloveClient, Received
+from foxglove_client import FoxgloveClient, Received, protobuf_decoder
+from mcap.reader import make_reader
 from test_distributed import (  # noqa: F401 - processes: a fixture
     Proc,
     converging,
@@ -27,6 +29,7 @@ from agents import wire
 from agents.wire import Keys, WorldState
 from tools.recording import Recording
 from tools.scene import scene_topic
+from tools.view_cmd import LiveView, log_topic
 from tools.zenoh_args import free_port
 
 BODY = (0.6, 0.3)
@@ -76,6 +79,43 @@ def recorded_states(path: Path, run: str) -> dict[int, WorldState]:
     messages = Recording(path).messages({Keys(run).world_state})
     states = (wire.decode(message.data, WorldState) for _, message in messages)
     return {state.tick: state for state in states}
+
+
+def test_live_view_relays_valid_messages_draws_the_latest_state_and_counts_the_bad(tmp_path):
+    keys, out = Keys("unit"), tmp_path / "sink.mcap"
+    context = foxglove.Context()
+    with foxglove.open_mcap(out, context=context):  # the SDK's own MCAP sink on the view's channels
+        view = LiveView("unit", context, scene_rate=10.0)
+        robots = (wire.RobotTruth(1, 1.0, 0.1, 0.0, 0, 0, 0), wire.RobotTruth(2, 2.0, -0.1, 0.0, 0, 0, 0))
+        detail = {"robots": [1, 2], "body": {"length": BODY[0], "width": BODY[1]}, "y0": 0.0}
+        good = wire.encode(WorldState(7, 0.7, robots))
+        feed = [
+            (keys.world_events, wire.encode(wire.Event("started", 0, 0.0, detail=detail))),
+            (keys.world_state, b'{"v": 1, "type": "world_state", "tick": -1}'),  # breaks the contract
+            (keys.world_state, wire.encode(WorldState(6, 0.6, robots))),
+            (keys.world_state, good),  # the latest: the one drawn
+            (keys.obs(1), wire.encode(wire.Observation(1, 7, 0.7, 0.1, 0.0, (wire.Fiducial(2, 1.0, 0.0),)))),
+            (keys.status(1), wire.encode(wire.Status(1, 7, "first", "sort", (2,)))),
+            (keys.status(2), b"not json"),
+        ]
+        for key, payload in feed:
+            view.on_message(key, payload, 1_000_000_000)
+        assert view.draw_pending() and not view.draw_pending()
+    assert dict(view.rejected) == {"world_state": 1, "status": 1}
+    with open(out, "rb") as stream:
+        reader = make_reader(stream)
+        by_topic: dict[str, list] = {}
+        for schema, channel, message in reader.iter_messages():
+            by_topic.setdefault(channel.topic, []).append((schema, message))
+    assert [m.data for _, m in by_topic[keys.world_state]] == [feed[2][1], good]  # the bad one not passed on
+    assert len(by_topic[keys.status(1)]) == 1 and keys.status(2) not in by_topic
+    ((schema, message),) = by_topic[scene_topic("unit")]
+    update = protobuf_decoder(schema.name, schema.data)(message.data)
+    shown = {e.id: (e.cubes[0].pose.position.x, e.cubes[0].size.x, len(e.lines)) for e in update.entities if e.cubes}
+    assert shown == {"robot/1": (1.0, BODY[0], 1), "robot/2": (2.0, BODY[0], 0)}  # robot 1 sees robot 2
+    logged = [protobuf_decoder(s.name, s.data)(m.data).message for s, m in by_topic[log_topic("unit")]]
+    assert logged[0].startswith("started") and any("-> sort" in line for line in logged)
+    assert sum("rejected" in line for line in logged) == 2
 
 
 def test_view_draws_a_live_run_as_its_world_states_say(processes, tmp_path):  # noqa: F811

@@ -29,6 +29,7 @@ import math
 import sys
 import threading
 import time
+from collections import Counter
 
 import foxglove
 import zenoh
@@ -72,8 +73,9 @@ def log_topic(run: str) -> str:
 
 
 class LiveView:
-    """The run's messages (`on_sample`, on zenoh's threads) turned into Foxglove channels of `context`; the scene
-    is drawn on the thread that runs `draw`, from the latest world state."""
+    """The run's messages (`on_sample` on zenoh's threads, or `on_message`) turned into Foxglove channels of
+    `context`; the scene is drawn from the latest world state by `draw_pending`, which `draw` calls on a thread
+    of its own. A relayed message that breaks the wire contract is not passed on but counted in `rejected`."""
 
     def __init__(self, run: str, context: foxglove.Context, scene_rate: float) -> None:
         self.keys = Keys(run)
@@ -86,8 +88,9 @@ class LiveView:
         for key in (self.keys.world_state, self.keys.world_events):  # advertised before the run starts
             self._relay(key, self.keys.channel_kind(key))
         self.states: dict[int, str] = {}
+        self.rejected: Counter[str] = Counter()
         self.scenes = 0
-        self._pending: tuple[bytes, int] | None = None
+        self._pending: tuple[WorldState, int] | None = None
         self._cond = threading.Condition()
 
     def _relay(self, key: str, kind: str) -> foxglove.Channel:
@@ -101,31 +104,45 @@ class LiveView:
         self.log.log(Log(timestamp=stamp, level=level, message=text, name=self.keys.run), log_time=now)
 
     def on_sample(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT:
-            return
-        now = time.time_ns()
-        key, payload = str(sample.key_expr), sample.payload.to_bytes()
-        kind = self.keys.channel_kind(key)
-        if kind in RELAYED:
-            with self._cond:  # one thread at a time creates a channel
-                channel = self._relay(key, kind)
-            channel.log(payload, log_time=now)
-        with self._cond:
-            self.tracker.feed(key, payload)
-            if kind == "world_state":
-                self._pending = (payload, now)
-                self._cond.notify_all()
-        if kind == "event":
-            self._on_event(payload, now)
-        elif kind == "status":
-            self._on_status(payload, now)
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.on_message(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
 
-    def _on_event(self, payload: bytes, now: int) -> None:
-        try:
-            event = wire.decode(payload, Event)
-        except WireError as error:
-            self._line(f"undecodable event: {error}", now, LogLevel.Warning)
+    def on_message(self, key: str, payload: bytes, now: int) -> None:
+        """A message of the run received on `key` at `now` (ns since the epoch)."""
+        kind = self.keys.channel_kind(key)
+        if kind not in RELAYED:
+            if kind == "obs":
+                with self._cond:
+                    self.tracker.feed(key, payload)
             return
+        try:
+            message = wire.decode(payload, wire.MESSAGE_TYPES[kind])
+        except WireError as error:
+            self._reject(kind, key, str(error), now)
+            return
+        with self._cond:
+            channel = self._relay(key, kind)
+            if kind == "event":
+                self.tracker.feed_event(message)
+            elif kind == "world_state":
+                self._pending = (message, now)
+                self._cond.notify_all()
+        channel.log(payload, log_time=now)
+        if kind == "event":
+            self._on_event(message, now)
+        elif kind == "status":
+            self._on_status(message, now)
+
+    def _reject(self, kind: str, key: str, why: str, now: int) -> None:
+        with self._cond:
+            self.rejected[kind] += 1
+            first = self.rejected[kind] == 1
+        if first:  # one line per kind: a flood of bad messages must not flood the log
+            text = f"rejected a {kind} message on {key} (later ones are only counted): {why}"
+            say(text)
+            self._line(text, now, LogLevel.Warning)
+
+    def _on_event(self, event: Event, now: int) -> None:
         about = f" robot {event.robot}" if event.robot is not None else ""
         self._line(f"{event.kind}{about} at t={event.t:.2f} s (tick {event.tick})", now)
         if event.kind == "started":
@@ -135,34 +152,30 @@ class LiveView:
             if not known:
                 self._line("the started event carries no body footprint: drawing the default", now, LogLevel.Warning)
 
-    def _on_status(self, payload: bytes, now: int) -> None:
-        try:
-            status = wire.decode(payload, Status)
-        except WireError:
-            return
+    def _on_status(self, status: Status, now: int) -> None:
         with self._cond:
             before = self.states.get(status.robot)
             self.states[status.robot] = status.state
         if before != status.state:
             self._line(f"robot {status.robot}: {before or '-'} -> {status.state} ({status.role})", now)
 
+    def draw_pending(self) -> bool:
+        """Draw the latest world state not drawn yet, if any; whether there was one."""
+        with self._cond:
+            pending, self._pending = self._pending, None
+            if pending is None:
+                return False
+            update = self.tracker.update(*pending)
+        self.scene.log(update, log_time=pending[1])
+        self.scenes += 1
+        return True
+
     def draw(self, stop: threading.Event) -> None:
         """Until `stop`: draw the latest world state, at most once per period."""
         while not stop.is_set():
             with self._cond:
                 self._cond.wait_for(lambda: self._pending is not None or stop.is_set(), timeout=0.5)
-                pending, self._pending = self._pending, None
-                update = None
-                if pending is not None:
-                    try:
-                        state = wire.decode(pending[0], WorldState)
-                        update = self.tracker.update(state, pending[1])
-                    except WireError:
-                        update = None
-            if update is not None:
-                self.scene.log(update, log_time=pending[1])
-                self.scenes += 1
-            if pending is not None:
+            if self.draw_pending():
                 stop.wait(self.period)
 
     def wake(self) -> None:
@@ -204,7 +217,8 @@ def serve(args: argparse.Namespace, stop: threading.Event) -> int:
             view.wake()
             drawer.join(timeout=5)
             server.stop()
-    say(f"run {args.run}: {view.scenes} scenes drawn")
+    rejected = ", ".join(f"{kind} {n}" for kind, n in sorted(view.rejected.items())) or "none"
+    say(f"run {args.run}: {view.scenes} scenes drawn; rejected messages: {rejected}")
     return 0
 
 
