@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import signal
+import socket
 from pathlib import Path
 
 import foxglove
@@ -217,3 +218,28 @@ def test_stopping_a_run_with_a_view_leaves_nothing_behind(processes, tmp_path, s
         client.wait(lambda: client.closed, "the view to go")
     finally:
         client.close()
+
+
+def test_view_on_a_taken_port_says_so_and_exits_1(processes, router_port):  # noqa: F811
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        view = processes.start("view", "--run", "x", "--connect", f"tcp/127.0.0.1:{router_port}", "--port", str(port))
+        assert view.finish(timeout=30) == 1
+    assert any(f"cannot serve on 127.0.0.1:{port}" in line and "Address already in use" in line for line in view.err)
+    assert not any("Traceback" in line for line in view.err + view.out)
+
+
+@pytest.mark.parametrize(
+    ("argv", "problem"),
+    [
+        (["--run", "a/b"], "run name must match"),
+        (["--run", "ok", "--port", "70000"], "--port must be in 0..65535"),
+        (["--run", "ok", "--scene-rate", "0"], "--scene-rate must be a positive number"),
+    ],
+)
+def test_view_refuses_bad_arguments_with_status_2(processes, argv, problem):  # noqa: F811
+    view = processes.start("view", *argv)
+    assert view.finish(timeout=30) == 2
+    assert any(problem in line for line in view.err), view.err

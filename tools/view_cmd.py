@@ -203,7 +203,7 @@ def serve(args: argparse.Namespace, stop: threading.Event) -> int:
     with open_session(args) as session:
         try:
             server = foxglove.start_server(name=f"fallin {args.run}", host=args.host, port=args.port, context=context)
-        except Exception as error:  # the SDK raises its own error types (e.g. the port is taken)
+        except RuntimeError as error:  # the SDK's FoxgloveError, e.g. the port is taken
             say(f"cannot serve on {args.host}:{args.port}: {error}")
             return 1
         drawer = threading.Thread(target=view.draw, args=(stop,), name="fallin-view-draw", daemon=True)
