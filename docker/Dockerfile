@@ -12,7 +12,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
 # Only what the package needs: pyproject.toml, the README it names as its readme, and the three packages
-# (their data files, scenarios/*.toml and schemas/*.json, come along as package data).
+# (their data files, scenarios/*.toml, come along as package data).
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY agents ./agents
