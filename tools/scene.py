@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from foxglove.messages import (
     Color,
@@ -52,6 +52,8 @@ SCENE_ENCODING = "protobuf"
 FRAME = "world"
 ROBOT_HEIGHT = 0.25
 """Height of a robot's box (m): the world is planar, this is only for the picture."""
+START_LINE = "start_line"
+"""The entity id of the start line; a robot's is `entity_id(robot)`."""
 START_LINE_MARGIN = 1.0
 """How far (m) the start line reaches past the outermost robots."""
 
@@ -61,6 +63,10 @@ _LABEL = Color(r=1.0, g=1.0, b=1.0, a=1.0)
 _SIGHT = Color(r=0.2, g=0.8, b=0.3, a=0.9)
 _LASER = Color(r=0.9, g=0.25, b=0.2, a=0.35)
 _LINE = Color(r=0.9, g=0.8, b=0.2, a=1.0)
+
+
+def entity_id(robot: int) -> str:
+    return f"robot/{robot}"
 
 
 def scene_topic(run: str) -> str:
@@ -149,7 +155,7 @@ def robot_entity(
     return SceneEntity(
         timestamp=stamp,
         frame_id=FRAME,
-        id=f"robot/{robot.id}",
+        id=entity_id(robot.id),
         metadata=[
             KeyValuePair(key="tick", value=str(tick)),
             KeyValuePair(key="active", value="true" if robot.active else "false"),
@@ -179,7 +185,7 @@ def start_line_entity(robots: Sequence[RobotTruth], stamp: Timestamp, layout: La
     xs = [r.x for r in robots] or [0.0]
     low, high = min(xs) - START_LINE_MARGIN, max(xs) + START_LINE_MARGIN
     points = [Point3(x=low, y=layout.y0, z=0.0), Point3(x=high, y=layout.y0, z=0.0)]
-    return SceneEntity(timestamp=stamp, frame_id=FRAME, id="start_line", lines=[_list(points, _LINE, 2.0)])
+    return SceneEntity(timestamp=stamp, frame_id=FRAME, id=START_LINE, lines=[_list(points, _LINE, 2.0)])
 
 
 def scene_update(
@@ -218,7 +224,7 @@ class SceneTracker:
         """A run event: a started event resets what is known of the run (and gives the layout)."""
         if event.kind == "started":
             self._obs.clear()
-            self.layout = layout_from_event(event) or replace(Layout(), y0=self.layout.y0)
+            self.layout = layout_from_event(event) or Layout()
 
     def feed(self, key: str, payload: bytes) -> None:
         """A message of the run (any key); only events and, with `sensors`, observations matter."""
@@ -245,7 +251,7 @@ class SceneTracker:
 
     def update(self, state: WorldState, stamp_ns: int) -> SceneUpdate:
         """The scene of `state`, deleting what the previous update showed and this one does not."""
-        shown = {f"robot/{r.id}" for r in state.robots} | {"start_line"}
+        shown = {entity_id(r.id) for r in state.robots} | {START_LINE}
         gone = sorted(self._shown - shown)
         self._shown = shown
         observations = self._observations() if self.sensors else None
