@@ -54,7 +54,7 @@ from world.clocks import CLOCKS, make_clock
 from world.loop import TickHook, TickLoop
 from world.monitor import Percentiles, RunSummary, ServedRun, Timing, exit_status
 from world.roster import ClaimRefused, Roster, ids_text
-from world.scenario import Scenario
+from world.scenario import Scenario, drawing
 
 __all__ = ["CLOCKS", "ServerOptions", "WorldServer", "write_stats"]
 LEAVE_TIMEOUT = 3.0
@@ -328,7 +328,8 @@ class WorldServer:
             return 1, None
         wall_start = time.monotonic()
         if started:
-            self._event("started", detail={"robots": list(self.ids), "clock": options.clock})
+            detail = {"robots": list(self.ids), "clock": options.clock, **drawing(self.scenario)}
+            self._event("started", detail=detail)
             self.log(f"run {keys.run} started: robots {ids_text(self.ids)} alive")
             self._run()
         wall = time.monotonic() - wall_start
