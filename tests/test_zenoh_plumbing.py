@@ -122,7 +122,9 @@ def test_config_file_is_the_base_and_flags_win(tmp_path, monkeypatch):
     ("name", "text", "words"),
     [
         ("missing.json5", None, "cannot read"),
-        ("broken.json5", "{mode: ", "invalid"),
+        ("broken.json5", "{mode: ", "line 1, column 8: expected"),
+        ("unclosed.json5", '{mode: "peer"', "line 1, column 8"),
+        ("junk.json5", '{mode: "peer"} junk', "line 1, column 16"),
         ("unknown.json5", "{no_such_key: 1}", "no_such_key"),
         ("badmode.conf", "{mode: 'robot'}", "robot"),
     ],
@@ -135,6 +137,7 @@ def test_bad_config_file_names_the_file(tmp_path, monkeypatch, name, text, words
         zenoh_config(parse(["--zenoh-config", str(path)]))
     assert words in str(raised.value)
     assert ".rs:" not in str(raised.value)  # zenoh's Rust source locations are stripped
+    assert "\n" not in str(raised.value)  # one line, not zenoh's picture of the json5 parse error
     monkeypatch.setenv(ENV_ZENOH_CONFIG, str(path))
     with pytest.raises(ZenohConfigError, match=str(path)):
         zenoh_config(parse([]))
@@ -154,6 +157,13 @@ def test_bad_mode_variable_and_bad_endpoint(monkeypatch):
 def test_router_bad_config_exits_2(tmp_path, capsys):
     assert router.main(["--zenoh-config", str(tmp_path / "absent.json5")]) == 2
     assert "absent.json5" in capsys.readouterr().err
+    broken = tmp_path / "broken.json5"
+    broken.write_text("{\n  mode: 'client',\n  connect: {endpoints: [}\n}\n")
+    assert router.main(["--zenoh-config", str(broken)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"fallin router: invalid zenoh config file {broken}: line 3, column 25: "
+        "expected array, boolean, null, number, object, or string"
+    ]
 
 
 def test_stop_on_signals_sets_the_event_and_restores_handlers():

@@ -50,6 +50,9 @@ ENV_ZENOH_CONFIG = "FALLIN_ZENOH_CONFIG"
 
 # Zenoh error messages end with the Rust source location; it means nothing to a user.
 _RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+# A json5 syntax error is a multi-line picture (" --> 1:8", the line, a caret, "= expected ..."): keep its
+# position and its last line.
+_PARSE_POSITION = re.compile(r"-->\s*(\d+):(\d+)")
 
 
 class ZenohConfigError(ValueError):
@@ -136,7 +139,13 @@ def zenoh_settings(args: argparse.Namespace) -> ZenohSettings:
 
 
 def _clean(error: BaseException) -> str:
-    return _RUST_LOCATION.sub("", str(error)).strip()
+    """zenoh's error message on one line, without Rust source locations."""
+    text = _RUST_LOCATION.sub("", str(error)).strip()
+    position = _PARSE_POSITION.search(text)
+    expected = [line.strip()[1:].strip() for line in text.splitlines() if line.strip().startswith("=")]
+    if position and expected:
+        return f"line {position[1]}, column {position[2]}: {'; '.join(expected)}"
+    return " ".join(text.split())
 
 
 def _load_file(path: Path) -> zenoh.Config:
