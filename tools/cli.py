@@ -27,6 +27,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("tools.analyze_cmd", "analyze recorded runs: sorted, convergence, paths; the paper's Fig. 4 plots"),
     "bench-record": ("tools.bench_record", "recorder throughput benchmark: router + recorder + publisher processes"),
     "acl": ("tools.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
+    "conformance": ("tools.conformance_cmd", "check a robot process, in any language, against the wire contract"),
 }
 
 

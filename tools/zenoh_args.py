@@ -179,9 +179,16 @@ def _insert(config: zenoh.Config, key: str, value: object, source: str) -> None:
 def zenoh_config(args: argparse.Namespace, *, default_mode: str | None = None) -> zenoh.Config:
     """Build the zenoh.Config for `args` (see the module docstring for the resolution rules). `default_mode`
     overrides the one given to `add_zenoh_arguments` (which falls back to "client"). Raises ZenohConfigError."""
-    settings = zenoh_settings(args)
     fallback_mode = default_mode or getattr(args, "zenoh_default_mode", None) or "client"
     default_listen = tuple(getattr(args, "zenoh_default_listen", ()) or ())
+    return config_from_settings(zenoh_settings(args), fallback_mode, default_listen)
+
+
+def config_from_settings(
+    settings: ZenohSettings, fallback_mode: str = "client", default_listen: Sequence[str] = ()
+) -> zenoh.Config:
+    """The zenoh.Config for `settings` (as `zenoh_config` does for flags, but without reading the environment: for
+    a process whose sessions are its own business, such as `fallin conformance`). Raises ZenohConfigError."""
     config = _load_file(settings.config_file) if settings.config_file else zenoh.Config()
     pristine = zenoh.Config()
 
