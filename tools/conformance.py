@@ -74,7 +74,7 @@ class Options:
     port: int | None = None
     timeout: float = 20.0
     ticks: int = 40
-    command_timeout: float = 1.0
+    command_timeout: float = 2.0
     exit_timeout: float = 5.0
 
 
@@ -171,6 +171,8 @@ class StandInWorld:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         with self.cond:
+            if self._ended:
+                return
             granted = self.trace.granted
             kind = self.keys.channel_kind(key) if self.keys.robot_of(key) == granted else None
             if kind not in ("cmd", "status"):
@@ -264,6 +266,8 @@ class StandInWorld:
             # A wrong reply ends the wait too: the rules judge it, and the check moves on.
             answered = self._wait(lambda t=tick: t in self.replied, options.command_timeout)
             if self.stop.is_set() or trace.exit_status is not None:
+                if self.stop.is_set() and not answered:
+                    trace.published.pop()  # interrupted while it was waited for: not judged
                 return
             misses = 0 if answered else misses + 1
             if misses >= MAX_MISSES:

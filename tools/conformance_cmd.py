@@ -34,7 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--profile", choices=("lifelike", "ideal"), default="lifelike", help="the run's params (lifelike)"
     )
-    parser.add_argument("--command-timeout", type=float, default=1.0, help="seconds to wait for each command (1)")
+    parser.add_argument(
+        "--command-timeout", type=float, default=2.0, help="seconds to wait for each command (2, as the world)"
+    )
     parser.add_argument("--exit-timeout", type=float, default=5.0, help="seconds to exit after 'finished' (5)")
     parser.add_argument("--port", type=int, help="the router's port on 127.0.0.1 (default: a free one)")
     parser.add_argument("--run", help="the run's name (default: a fresh one)")
