@@ -115,3 +115,12 @@ def test_a_broken_robot_fails_the_rule_it_breaks(fault, rules, words, extra):
     first = "bad-observations" if fault == "crash-on-bad" else next(iter(rules))
     assert words in failures[first]
     assert status == 1
+
+
+def test_a_token_before_the_claim_or_for_another_id_fails_the_token_rule():
+    early = _trace(granted=2, claims=[2], claimed_at=1.0, token_at=0.5, tokens=[(0.5, "fallin/r/alive/robot/2", True)])
+    assert "before the claim" in {r.rule: r.detail for r in judge(early)}["token"]
+    tokens = [(1.1, "fallin/r/alive/robot/2", True), (1.2, "fallin/r/alive/robot/3", True)]
+    other = _trace(granted=2, claims=[None], claimed_at=1.0, token_at=1.1, tokens=tokens)
+    results = {r.rule: r for r in judge(other)}
+    assert not results["token"].passed and "fallin/r/alive/robot/3" in results["token"].detail

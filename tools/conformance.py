@@ -141,14 +141,20 @@ class StandInWorld:
                 query.reply_err(f"run {self.keys.run}: bad claim request: {error}".encode())
                 return
             wanted = ANY_ID if request.robot is None else request.robot
-            if wanted not in self.world.robot_ids or self.trace.granted not in (None, wanted):
-                reason = f"robot {wanted} is not free; the stand-in world has robots 1..{len(self.world.robot_ids)}"
+            ids = self.world.robot_ids
+            if wanted not in ids or self.trace.granted not in (None, wanted):
+                reason = (
+                    f"the stand-in world has robots {ids[0]}..{ids[-1]} only, not {wanted}"
+                    if wanted not in ids
+                    else f"robot {self.trace.granted} was granted already; one robot per check"
+                )
                 self.trace.refused.append(reason)
-                query.reply_err(reason.encode())
+                query.reply_err(f"run {self.keys.run}: {reason}".encode())
                 return
             self.trace.claims.append(request.robot)
             if self.trace.granted is None:
                 self.trace.granted, self.trace.claimed_at = wanted, time.monotonic()
+                self._note_token(self.keys.alive_robot(wanted))  # it may be there already, before the claim
             reply = ClaimReply(
                 robot=wanted, run=self.keys.run, seed=self.scenario.seed, params=params_to_dict(self.trace.params)
             )
@@ -160,13 +166,20 @@ class StandInWorld:
         if key == self.keys.alive_world:
             return
         with self.cond:
-            now = time.monotonic()
-            self.trace.tokens.append((now, key, alive))
-            granted = self.trace.granted
-            if alive and granted is not None and key == self.keys.alive_robot(granted) and self.trace.token_at is None:
-                self.trace.token_at = now
-                self.trace.obs_matched_at_token = self.obs_pub[granted].matching_status.matching
+            self.trace.tokens.append((time.monotonic(), key, alive))
+            if self.trace.granted is not None:
+                self._note_token(self.keys.alive_robot(self.trace.granted))
             self.cond.notify_all()
+
+    def _note_token(self, own: str) -> None:
+        """With the condition held: when the granted robot's token is first seen alive, and whether the world saw
+        a subscriber on the robot's obs key then."""
+        if self.trace.token_at is not None:
+            return
+        latest = [(at, alive) for at, key, alive in self.trace.tokens if key == own]
+        if latest and latest[-1][1]:
+            self.trace.token_at = latest[-1][0]
+            self.trace.obs_matched_at_token = self.obs_pub[self.trace.granted].matching_status.matching
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -335,7 +348,11 @@ def check(command: Sequence[str], options: Options, stop: threading.Event) -> li
     """Run `command` against the stand-in world and judge it (see the module docstring). Raises StartError."""
     with router(options.port) as endpoint:
         client = config_from_settings(ZenohSettings("client", (endpoint,), None, None))
-        with zenoh.open(client) as session:
+        try:
+            session = zenoh.open(client)
+        except zenoh.ZError as error:
+            raise StartError(f"cannot open the stand-in world's zenoh session on {endpoint}: {error}") from None
+        with session:
             world = StandInWorld(session, options, stop)
             world.declare()
             try:
