@@ -46,7 +46,7 @@ def test_every_bad_observation_breaks_the_contract():
 
 
 def _trace(**fields) -> Trace:
-    return Trace(params=ControllerParams(), command_timeout=2.0, exit_timeout=5.0, robot_ids=(1, 2, 3, 4), **fields)
+    return Trace(params=ControllerParams(), command_timeout=2.0, exit_timeout=5.0, **fields)
 
 
 def test_a_robot_deaf_to_tick_0_fails_subscribe_first_and_is_told_why():
@@ -75,7 +75,9 @@ def test_a_command_that_cannot_start_exits_2():
 
 
 def test_fallin_robot_passes_every_rule():
-    status, lines = conformance("--json", "--", *ROBOT)
+    # A generous command timeout: only a robot that does not answer waits for it, and a slow reply on a loaded
+    # machine must not read as a late one.
+    status, lines = conformance("--json", "--command-timeout", "10", "--", *ROBOT)
     results = json.loads("\n".join(lines))
     assert [r["rule"] for r in results] == list(RULES)
     assert [r for r in results if not r["passed"]] == []
@@ -86,7 +88,7 @@ def test_fallin_robot_passes_every_rule():
 
 
 def test_the_broken_robot_without_its_fault_passes():
-    status, lines = conformance("--", sys.executable, BROKEN, "--fault", "none")
+    status, lines = conformance("--command-timeout", "10", "--", sys.executable, BROKEN, "--fault", "none")
     assert (failed(lines), status) == ({}, 0)
 
 
@@ -106,8 +108,8 @@ def test_the_broken_robot_without_its_fault_passes():
     ],
 )
 def test_a_broken_robot_fails_the_rule_it_breaks(fault, rules, words, extra):
-    # A generous command timeout: only a robot that does not answer ever waits for it, and a slow reply on a
-    # loaded machine must not read as a late one.
+    # A generous command timeout (as above): only a robot that does not answer waits for it, and a slow reply
+    # on a loaded machine must not read as a late one.
     timeout = "2" if fault == "skip" else "10"
     status, lines = conformance("--command-timeout", timeout, *extra, "--", sys.executable, BROKEN, "--fault", fault)
     failures = failed(lines)

@@ -99,13 +99,11 @@ class StandInWorld:
             params=self.scenario.profile.controller,
             command_timeout=options.command_timeout,
             exit_timeout=options.exit_timeout,
-            robot_ids=self.world.robot_ids,
         )
         self.cond = threading.Condition()
         self.current: int | None = None  # the tick whose command is awaited
         self.answers: dict[int, Command] = {}  # tick -> its command, arrived while it was the current tick
         self.replied: set[int] = set()  # ticks during which some command for that tick or a later one arrived
-        self.proc: subprocess.Popen | None = None
         self._declared: list = []
         self._ended = False
 

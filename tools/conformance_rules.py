@@ -51,7 +51,6 @@ class Trace:
     params: ControllerParams
     command_timeout: float
     exit_timeout: float
-    robot_ids: tuple[int, ...]
     claims: list[int | None] = field(default_factory=list)  # valid requests: the id asked for (None: any)
     bad_claims: list[str] = field(default_factory=list)
     refused: list[str] = field(default_factory=list)
