@@ -12,6 +12,7 @@ for any id (1..4 may be asked for), sends bad observations among the good ones, 
 output goes to stderr.
 
 Exit status: 0 when every rule passes, 1 when one fails, 2 for bad usage (no command, one that cannot start).
+Ctrl-C or SIGTERM stops the check and the robot; the rules it had not reached then fail.
 """
 
 from __future__ import annotations
