@@ -8,10 +8,14 @@ without a return is null, ints stay ints and float fields written as floats.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
+import msgspec
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agents.params import ControllerParams
 from agents.wire import (
@@ -166,3 +170,29 @@ def test_golden_bytes(message: Any, payload: bytes) -> None:
 
 def test_every_message_type_has_a_golden_payload() -> None:
     assert {type_name(m) for m, _ in GOLDEN} == set(MESSAGE_TYPES)
+
+
+def reference(message: Any) -> bytes:
+    """The v1 payload as the standard library writes it (repr floats, inf as null): an oracle for any float."""
+    body = msgspec.to_builtins(message)
+    laser = body.get("laser")
+    if laser is not None:
+        laser["ranges"] = [None if r == math.inf else r for r in laser["ranges"]]
+    return json.dumps({"v": 1, **body}, separators=(",", ":"), ensure_ascii=False).encode()
+
+
+floats = st.floats(allow_nan=False, allow_infinity=False)
+small = st.builds(lambda m, e: m * 10.0**e, st.floats(-10.0, 10.0), st.integers(-12, 20))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(floats | small, min_size=7, max_size=7), st.floats(0.0, 1e6) | small.map(abs))
+def test_float_text_is_python_repr(values: list[float], positive: float) -> None:
+    x, y, vx, vy, omega, a, b = values
+    state = WorldState(3, positive, (RobotTruth(1, x, y, 0.5, vx, vy, omega),))
+    assert encode(state) == reference(state)
+    scan = LaserScan(-1.0, 0.01, 8.0, (positive, math.inf, abs(a)))
+    obs = Observation(2, 7, positive, b, 0.25, (Fiducial(1, abs(a), 0.5),), scan)
+    assert encode(obs) == reference(obs)
+    command = Command(1, 2, max(-100.0, min(100.0, a)), max(-100.0, min(100.0, b)), 0.0)
+    assert encode(command) == reference(command)

@@ -1,0 +1,92 @@
+"""The controller parameters on the wire (a `ClaimReply` carries them): a JSON object of every field of
+`ControllerParams`, an infinite max_speed written "inf"."""
+
+from __future__ import annotations
+
+import math
+import typing
+from collections.abc import Mapping
+from dataclasses import fields
+from typing import Any, Literal
+
+import msgspec
+
+from agents.params import ControllerParams
+from agents.wire.checks import check_bool, check_fields, check_float, check_int, check_str
+from agents.wire.contract import INT64_MAX, MAX_PAYLOAD, WireError
+
+PARAM_TYPES: dict[str, type] = {
+    f.name: typing.get_type_hints(ControllerParams)[f.name] for f in fields(ControllerParams)
+}
+_NONFINITE = frozenset({"max_speed"})
+"""Parameters that may legitimately be infinite (the ideal profile has no speed limit); they travel as
+"inf"/"-inf"."""
+_INFINITIES = {"inf": math.inf, "-inf": -math.inf}
+if not set(PARAM_TYPES.values()) <= {float, int, bool, str}:  # pragma: no cover - a new kind of parameter
+    raise TypeError(f"agents.wire cannot carry ControllerParams field types {PARAM_TYPES}")
+
+
+def _value(name: str, value: Any, path: str, outgoing: bool) -> Any:
+    kind = PARAM_TYPES[name]
+    where = f"{path}.{name}"
+    if kind is bool:
+        return check_bool(value, where)
+    if kind is str:
+        return check_str(value, where, MAX_PAYLOAD)
+    if kind is int:
+        return check_int(value, where, -INT64_MAX - 1, INT64_MAX, outgoing=True)
+    if name in _NONFINITE:
+        if isinstance(value, str) and value in _INFINITIES:
+            return value if outgoing else _INFINITIES[value]
+        if isinstance(value, float) and math.isinf(value):
+            return ("inf" if value > 0 else "-inf") if outgoing else value
+    return check_float(value, where, None, None, outgoing=True)
+
+
+def _validated(params: ControllerParams, path: str) -> ControllerParams:
+    problems = params.validate()
+    if problems:
+        raise WireError(f"{path}: invalid controller parameters: {'; '.join(problems)}")
+    return params
+
+
+def params_to_dict(params: ControllerParams) -> dict[str, Any]:
+    """The JSON-ready dict of `params` (every field; an infinite max_speed as "inf"). WireError if invalid."""
+    if not isinstance(params, ControllerParams):
+        raise WireError(f"params: must be a ControllerParams, got {type(params).__name__}")
+    _validated(params, "params")
+    return {name: _value(name, getattr(params, name), "params", outgoing=True) for name in PARAM_TYPES}
+
+
+def params_from_dict(data: Mapping[str, Any]) -> ControllerParams:
+    """The ControllerParams of a dict made by `params_to_dict`: every field, of its type. WireError if not."""
+    return load_params(data, "params")
+
+
+def load_params(data: Any, path: str) -> ControllerParams:
+    if isinstance(data, Mapping) and not isinstance(data, dict):
+        data = dict(data)
+    check_fields(data, path, tuple(PARAM_TYPES))
+    values = {name: _value(name, data[name], path, outgoing=False) for name in PARAM_TYPES}
+    return _validated(ControllerParams(**values), path)
+
+
+def check_params(value: Any, path: str, outgoing: bool) -> dict[str, Any]:
+    """`value` (controller parameters as a dict) in the canonical form of `params_to_dict`."""
+    return params_to_dict(load_params(value, path))
+
+
+def _schema_type(name: str, kind: type) -> Any:
+    if name in _NONFINITE:
+        return float | Literal[tuple(_INFINITIES)]
+    return kind
+
+
+_SCHEMA_STRUCT = msgspec.defstruct(
+    "ControllerParams",
+    [(name, _schema_type(name, kind)) for name, kind in PARAM_TYPES.items()],
+    forbid_unknown_fields=True,
+)
+PARAMS_SCHEMA: dict[str, Any] = msgspec.json.schema(_SCHEMA_STRUCT)["$defs"]["ControllerParams"]
+"""The JSON Schema of the parameters' dict (for `ClaimReply.params`)."""
+PARAMS_SCHEMA.pop("title", None)
