@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 
 import pytest
+from msgspec.structs import replace as evolve
 
 from agents import controller as ctl
 from agents.params import ControllerParams
@@ -156,7 +157,7 @@ def test_unicycle_turns_toward_the_desired_direction_eq_10_11():
     # to the left of it, so the robot must turn right (negative angular) and drive at |v| cos(0.5).
     params = replace(LIFELIKE, max_speed=math.inf, collision_avoidance=False, heading_gain=1.0, max_turn_rate=9.0)
     observation = obs(y=0.5, heading=0.5, fiducials=[seen(1, 0.0, 0.0, 0.5)])
-    observation = replace(observation, fiducials=(Fiducial(1, 1e-9, 0.0),))
+    observation = evolve(observation, fiducials=(Fiducial(1, 1e-9, 0.0),))
     command, _ = ctl.step(observation, after_dispersal(), params)
     assert command.angular == pytest.approx(-0.5)
     assert command.linear == pytest.approx(2 * 0.25 * math.cos(0.5), rel=1e-6)
@@ -179,10 +180,10 @@ def test_obstacle_on_the_right_turns_left_for_a_random_duration():
     assert command.linear == pytest.approx(params.avoid_speed)
     assert params.avoid_duration_min <= memory.avoid_until - observation.t <= params.avoid_duration_max
     # The manoeuvre goes on while it lasts, whatever the flow asks.
-    clear = replace(observation, t=observation.t + 0.5, laser=laser())
+    clear = evolve(observation, t=observation.t + 0.5, laser=laser())
     command, memory = ctl.step(clear, memory, params)
     assert memory.state == ctl.AVOID and command.angular > 0
-    done = replace(observation, t=memory.avoid_until + 0.01, laser=laser())
+    done = evolve(observation, t=memory.avoid_until + 0.01, laser=laser())
     _, memory = ctl.step(done, memory, params)
     assert memory.state == ctl.FLOW
 
@@ -198,7 +199,7 @@ def test_obstacle_on_the_left_turns_right_and_too_close_stops():
 def test_obstacle_behind_the_front_sector_or_far_is_ignored():
     base = obs(y=0.5, fiducials=[seen(1, 3.0, 0.0, 0.0)])
     for scan in (laser({85.0: 0.4}), laser({0.0: 1.5})):
-        _, memory = ctl.step(replace(base, laser=scan), after_dispersal(), LIFELIKE)
+        _, memory = ctl.step(evolve(base, laser=scan), after_dispersal(), LIFELIKE)
         assert memory.state == ctl.FLOW
 
 
@@ -252,7 +253,7 @@ def test_reverse_backs_along_the_axis_instead_of_turning_round():
     params = replace(LIFELIKE, collision_avoidance=False, max_speed=math.inf)
     # Desired +x, heading -x (pi): with reverse the robot backs up without turning.
     observation = obs(y=0.5, heading=math.pi, fiducials=[seen(1, 0.0, 0.0, math.pi)])
-    observation = replace(observation, fiducials=(Fiducial(1, 1e-9, 0.0),))
+    observation = evolve(observation, fiducials=(Fiducial(1, 1e-9, 0.0),))
     command, _ = ctl.step(observation, after_dispersal(), params)
     assert command.linear == pytest.approx(-2 * 0.25) and abs(command.angular) < 1e-6
     command, _ = ctl.step(observation, after_dispersal(), replace(params, reverse=False))

@@ -414,9 +414,9 @@ def test_different_seed_different_noise() -> None:
 
 def test_observation_carries_nothing_about_x() -> None:
     for cls in (Observation, Fiducial, LaserScan):
-        names = {f.name for f in dataclasses.fields(cls)}
+        names = set(cls.__struct_fields__)
         assert not any(name == "x" or name.startswith("x_") or name.endswith("_x") for name in names), cls
-    assert {f.name for f in dataclasses.fields(Observation)} == {
+    assert set(Observation.__struct_fields__) == {
         "robot", "tick", "t", "y", "heading", "fiducials", "laser"
     }  # fmt: skip
     world = World(make([3.0, 7.0], [400.0, -200.0]))
