@@ -75,8 +75,9 @@ _WRITERS = {name: _writer(cls) for name, cls in MESSAGE_TYPES.items()}
 """How each type is written: by msgspec as is (no floats), by msgspec with `_repr_floats` (floats, no free
 text), or by the standard library (floats and free text)."""
 
-_POSITIVE_EXPONENT = re.compile(rb"e([0-9])")
-_SHORT_EXPONENT = re.compile(rb"e-([0-9])(?![0-9])")
+_ODD_EXPONENT = re.compile(rb"e(?:[0-9]|-[0-9](?![0-9]))")
+_POSITIVE_EXPONENT = re.compile(rb"e(?=[0-9])")
+_SHORT_EXPONENT = re.compile(rb"e-(?=[0-9](?![0-9]))")
 _FIFTH = re.compile(rb"0\.0000[0-9]+")
 
 
@@ -89,8 +90,8 @@ def _fifth(match: re.Match[bytes]) -> bytes:
 
 def _repr_floats(data: bytes) -> bytes:
     """`data` (msgspec's JSON of a message without free text) with its floats laid out as repr lays them out."""
-    data = _POSITIVE_EXPONENT.sub(rb"e+\1", data)
-    data = _SHORT_EXPONENT.sub(rb"e-0\1", data)
+    if _ODD_EXPONENT.search(data) is not None:
+        data = _SHORT_EXPONENT.sub(b"e-0", _POSITIVE_EXPONENT.sub(b"e+", data))
     return _FIFTH.sub(_fifth, data) if b"0.0000" in data else data
 
 

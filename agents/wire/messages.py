@@ -53,7 +53,9 @@ Seed = Annotated[int, Meta(ge=0, extra_json_schema={"maximum": UINT64_MAX})]
 Params = Annotated[dict[str, Any], Meta(extra_json_schema=PARAMS_SCHEMA)]
 
 _INF = math.inf
-_OPTIONS: dict[str, Any] = {"frozen": True, "forbid_unknown_fields": True}
+_OPTIONS: dict[str, Any] = {"frozen": True, "forbid_unknown_fields": True, "gc": False}
+"""gc=False: a message holds no reference cycles, and the collector need not track the thousands decoded per
+tick."""
 
 
 class Fiducial(Struct, **_OPTIONS):
