@@ -32,6 +32,7 @@ from agents.wire import (
     Keys,
     LaserScan,
     Observation,
+    Relative,
     RobotTruth,
     Status,
     WireError,
@@ -178,9 +179,7 @@ finite = st.floats(allow_nan=False, allow_infinity=False)
 angles = st.floats(-2 * math.pi, 2 * math.pi)
 ranges = st.floats(min_value=0.0, allow_nan=False, allow_infinity=False) | st.just(math.inf)
 labels = st.text(max_size=32)
-lasers = st.builds(
-    LaserScan, angles, angles, st.floats(0.0, 1e6), st.lists(ranges, max_size=16).map(tuple)
-)
+lasers = st.builds(LaserScan, angles, angles, st.floats(0.0, 1e6), st.lists(ranges, max_size=16).map(tuple))
 fiducials = st.builds(Fiducial, ids, st.floats(min_value=0.0, allow_nan=False, allow_infinity=False), angles)
 truths = st.builds(RobotTruth, ids, finite, finite, angles, finite, finite, finite, st.booleans())
 json_values = st.recursive(
@@ -194,9 +193,7 @@ messages = st.one_of(
     st.builds(
         Observation, ids, ticks, times, finite, angles, st.lists(fiducials, max_size=4).map(tuple), st.none() | lasers
     ),
-    st.builds(
-        Command, ids, ticks, st.floats(-100.0, 100.0), st.floats(-100.0, 100.0), st.floats(-100.0, 100.0)
-    ),
+    st.builds(Command, ids, ticks, st.floats(-100.0, 100.0), st.floats(-100.0, 100.0), st.floats(-100.0, 100.0)),
     st.builds(Status, ids, ticks, labels, labels, st.lists(ids, max_size=4).map(tuple)),
     st.builds(WorldState, ticks, times, st.lists(truths, max_size=4).map(tuple), st.integers(0, 2**63 - 1)),
     st.builds(
@@ -681,6 +678,29 @@ def test_keys_of_a_run():
     assert keys.alive_robot(5) == "fallin/paper-a.seed_7/alive/robot/5"
     assert keys.alive_robots == "fallin/paper-a.seed_7/alive/robot/*"
     assert Keys("paper-a.seed_7") == keys
+
+
+def test_relative_templates_are_the_keys():
+    keys = Keys("run")
+    pairs = [
+        (Relative.obs(3), keys.obs(3)), (Relative.cmd(3), keys.cmd(3)), (Relative.status(3), keys.status(3)),
+        (Relative.obs(), keys.obs_any), (Relative.cmd(), keys.cmd_any), (Relative.status(), keys.status_any),
+        (Relative.WORLD_STATE, keys.world_state), (Relative.WORLD_EVENTS, keys.world_events),
+        (Relative.WORLD_CLAIM, keys.world_claim), (Relative.ALIVE_WORLD, keys.alive_world),
+        (Relative.alive_robot(7), keys.alive_robot(7)), (Relative.alive_robot(), keys.alive_robots),
+        (Relative.ALIVE_ALL, keys.alive_all), (Relative.ALL, keys.all), (Relative.SCENE, keys.scene),
+        (Relative.ALIVE, keys.alive_channel),
+    ]  # fmt: skip
+    for relative, absolute in pairs:
+        assert keys.absolute(relative) == absolute
+        assert keys.relative(absolute) == relative
+    assert keys.alive_all == "fallin/run/alive/**"
+    assert keys.scene == "fallin/run/foxglove/scene"
+    assert keys.relative("fallin/other/robot/3/obs") is None
+    assert keys.relative("fallin/run") is None
+    for bad in (0, MAX_ROBOTS + 1, True, "3", "**"):
+        with pytest.raises(WireError, match="robot id must be"):
+            Relative.cmd(bad)
 
 
 @pytest.mark.parametrize(

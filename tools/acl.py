@@ -63,7 +63,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.wire import MAX_ROBOTS, WireError, check_run
+from agents.wire import ANY, MAX_ROBOTS, Keys, WireError, check_run
+from agents.wire import Relative as R
 
 ROBOT_USERS = ("per-id", "shared", "both")
 DICTIONARY = "credentials.txt"
@@ -81,39 +82,39 @@ class Grant:
     key_exprs: tuple[str, ...]
 
 
-def _robot_grants(rid: str) -> list[Grant]:
-    """The rights of a robot on the keys of robot `rid` ("3", or "*" for a shared robot user)."""
+def _robot_grants(rid: int | str) -> list[Grant]:
+    """The rights of a robot on the keys of robot `rid` (3, or ANY for a shared robot user)."""
     return [
-        Grant(INGRESS, ("put",), (f"robot/{rid}/cmd", f"robot/{rid}/status")),
-        Grant(INGRESS, ("declare_subscriber",), (f"robot/{rid}/obs", "world/events")),
-        Grant(INGRESS, ("query",), ("world/claim",)),
-        Grant(INGRESS, ("liveliness_token",), (f"alive/robot/{rid}",)),
-        Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), ("alive/world",)),
-        Grant(EGRESS, ("put",), (f"robot/{rid}/obs", "world/events")),
-        Grant(EGRESS, ("reply",), ("world/claim",)),
-        Grant(EGRESS, ("liveliness_token",), ("alive/world",)),
-        Grant(EGRESS, ("declare_subscriber", "declare_queryable"), ("**",)),
+        Grant(INGRESS, ("put",), (R.cmd(rid), R.status(rid))),
+        Grant(INGRESS, ("declare_subscriber",), (R.obs(rid), R.WORLD_EVENTS)),
+        Grant(INGRESS, ("query",), (R.WORLD_CLAIM,)),
+        Grant(INGRESS, ("liveliness_token",), (R.alive_robot(rid),)),
+        Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), (R.ALIVE_WORLD,)),
+        Grant(EGRESS, ("put",), (R.obs(rid), R.WORLD_EVENTS)),
+        Grant(EGRESS, ("reply",), (R.WORLD_CLAIM,)),
+        Grant(EGRESS, ("liveliness_token",), (R.ALIVE_WORLD,)),
+        Grant(EGRESS, ("declare_subscriber", "declare_queryable"), (R.ALL,)),
     ]
 
 
 WORLD_GRANTS = [
-    Grant(INGRESS, ("put",), ("robot/*/obs", "world/state", "world/events")),
-    Grant(INGRESS, ("declare_subscriber",), ("robot/*/cmd",)),
-    Grant(INGRESS, ("declare_queryable", "reply"), ("world/claim",)),
-    Grant(INGRESS, ("liveliness_token",), ("alive/world",)),
-    Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), ("alive/robot/*",)),
-    Grant(EGRESS, ("put",), ("robot/*/cmd",)),
-    Grant(EGRESS, ("query",), ("world/claim",)),
-    Grant(EGRESS, ("liveliness_token",), ("alive/robot/*",)),
-    Grant(EGRESS, ("declare_subscriber", "declare_queryable"), ("**",)),
+    Grant(INGRESS, ("put",), (R.obs(), R.WORLD_STATE, R.WORLD_EVENTS)),
+    Grant(INGRESS, ("declare_subscriber",), (R.cmd(),)),
+    Grant(INGRESS, ("declare_queryable", "reply"), (R.WORLD_CLAIM,)),
+    Grant(INGRESS, ("liveliness_token",), (R.ALIVE_WORLD,)),
+    Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), (R.alive_robot(),)),
+    Grant(EGRESS, ("put",), (R.cmd(),)),
+    Grant(EGRESS, ("query",), (R.WORLD_CLAIM,)),
+    Grant(EGRESS, ("liveliness_token",), (R.alive_robot(),)),
+    Grant(EGRESS, ("declare_subscriber", "declare_queryable"), (R.ALL,)),
 ]
 
 RECORDER_GRANTS = [
-    Grant(INGRESS, ("declare_subscriber",), ("**",)),
-    Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), ("alive/**",)),
-    Grant(EGRESS, ("put",), ("**",)),
-    Grant(EGRESS, ("liveliness_token",), ("alive/**",)),
-    Grant(EGRESS, ("declare_subscriber", "declare_queryable"), ("**",)),
+    Grant(INGRESS, ("declare_subscriber",), (R.ALL,)),
+    Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), (R.ALIVE_ALL,)),
+    Grant(EGRESS, ("put",), (R.ALL,)),
+    Grant(EGRESS, ("liveliness_token",), (R.ALIVE_ALL,)),
+    Grant(EGRESS, ("declare_subscriber", "declare_queryable"), (R.ALL,)),
 ]
 
 
@@ -147,9 +148,9 @@ def roles(runs: Sequence[str], robots: int, robot_users: str = "per-id") -> list
         if robot_users in ("per-id", "both"):
             for rid in range(1, robots + 1):
                 name = f"robot-{rid}{suffix}"
-                out.append(Role(name, f"{name}.json5", run, tuple(_robot_grants(str(rid)))))
+                out.append(Role(name, f"{name}.json5", run, tuple(_robot_grants(rid))))
         if robot_users in ("shared", "both"):
-            out.append(Role(f"robot{suffix}", f"robot{suffix}.json5", run, tuple(_robot_grants("*"))))
+            out.append(Role(f"robot{suffix}", f"robot{suffix}.json5", run, tuple(_robot_grants(ANY))))
     return out
 
 
@@ -157,7 +158,7 @@ def access_control(role_list: Iterable[Role]) -> dict[str, Any]:
     """The router's `access_control` section: default deny, one subject and one policy per user."""
     rules, subjects, policies = [], [], []
     for role in role_list:
-        prefix = f"fallin/{role.run}"
+        keys = Keys(role.run)
         rule_ids = []
         for index, grant in enumerate(role.grants):
             rule_id = f"{role.user}/{grant.flow}/{index}"
@@ -168,7 +169,7 @@ def access_control(role_list: Iterable[Role]) -> dict[str, Any]:
                     "permission": "allow",
                     "flows": [grant.flow],
                     "messages": list(grant.messages),
-                    "key_exprs": [f"{prefix}/{key}" for key in grant.key_exprs],
+                    "key_exprs": [keys.absolute(key) for key in grant.key_exprs],
                 }
             )
         subjects.append({"id": f"user {role.user}", "usernames": [role.user]})

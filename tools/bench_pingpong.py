@@ -34,6 +34,7 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
+from agents.wire import Keys, Relative
 from tools.children import expect, spawn, stop_group
 from tools.zenoh_args import (
     ZenohConfigError,
@@ -44,8 +45,8 @@ from tools.zenoh_args import (
     stop_on_signals,
 )
 
-PING_KEY = "fallin/bench/ping"
-PONG_KEY = "fallin/bench/pong"
+PING_KEY = Keys("bench").absolute(Relative.PING)
+PONG_KEY = Keys("bench").absolute(Relative.PONG)
 DEFAULT_SIZES = (200, 4096)
 REPLY_TIMEOUT = 5.0  # seconds without an echo before the ping side gives up
 READY_TIMEOUT = 20.0

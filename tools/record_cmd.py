@@ -183,9 +183,7 @@ def run(args: argparse.Namespace) -> int:
                 state.thread.start()
                 try:
                     data = session.declare_subscriber(keys.all, state.on_sample)
-                    alive = session.liveliness().declare_subscriber(
-                        f"{keys.prefix}/alive/**", state.on_alive, history=True
-                    )
+                    alive = session.liveliness().declare_subscriber(keys.alive_all, state.on_alive, history=True)
                     print(f"fallin record: ready: recording {keys.all} into {output}", file=sys.stderr, flush=True)
                     stop.wait()
                     data.undeclare()

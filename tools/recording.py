@@ -91,11 +91,11 @@ class RecordingError(Exception):
 
 
 def scene_topic(run: str) -> str:
-    return f"{Keys(run).prefix}/foxglove/scene"
+    return Keys(run).scene
 
 
 def alive_topic(run: str) -> str:
-    return f"{Keys(run).prefix}/alive"
+    return Keys(run).alive_channel
 
 
 def foxglove_scene_schema() -> bytes:

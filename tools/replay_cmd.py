@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from agents.wire import ROOT, RUN_PATTERN, WireError, check_run
+from agents.wire import RUN_PATTERN, Keys, WireError, check_run
 from tools.recording import Recording, RecordingError, alive_topic, scene_topic
 from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
 
@@ -87,10 +87,8 @@ class Plan:
         for old, new in self.remaps:
             if key == old or key.startswith(old + "/"):
                 return new + key[len(old) :]
-        prefix = f"{ROOT}/{self.recorded_run}/"
-        if key.startswith(prefix):
-            return f"{ROOT}/{self.run}/{key[len(prefix) :]}"
-        return key
+        relative = Keys(self.recorded_run).relative(key)
+        return key if relative is None else Keys(self.run).absolute(relative)
 
 
 def default_run(recorded: str) -> str:
