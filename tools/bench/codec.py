@@ -21,7 +21,6 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -46,15 +45,17 @@ def lifelike_messages(robots: int, ticks: int, seed: int = 1) -> dict[str, Any]:
     return {"obs": observation, "world_state": state}
 
 
-def median_us(operation: Callable[[], object], samples: int, number: int = 20) -> float:
-    """Median over `samples` of the mean time of `number` calls, in µs."""
-    times = []
+def medians_us(operations: list[Callable[[], object]], samples: int, number: int = 20) -> list[float]:
+    """The median over `samples` of the mean time of `number` calls of each operation, in µs. The operations
+    take turns within each sample, so that a busy machine slows them alike."""
+    times: list[list[float]] = [[] for _ in operations]
     for _ in range(samples):
-        start = time.perf_counter_ns()
-        for _ in range(number):
-            operation()
-        times.append((time.perf_counter_ns() - start) / number / 1000.0)
-    return statistics.median(times)
+        for operation, out in zip(operations, times, strict=True):
+            start = time.perf_counter_ns()
+            for _ in range(number):
+                operation()
+            out.append((time.perf_counter_ns() - start) / number / 1000.0)
+    return [statistics.median(out) for out in times]
 
 
 def load_codec(path: str) -> ModuleType:
@@ -87,11 +88,11 @@ def measure(messages: dict[str, Any], samples: int, old: ModuleType | None) -> l
         }
         for op, (baseline, new, previous) in ops.items():
             row: dict[str, Any] = {"message": name, "op": op, "bytes": len(payload)}
-            row["json_us"] = median_us(baseline, samples)
-            row["wire_us"] = median_us(new, samples)
+            timed = medians_us([baseline, new] + ([previous] if previous is not None else []), samples)
+            row["json_us"], row["wire_us"] = timed[0], timed[1]
             row["wire_vs_json"] = row["wire_us"] / row["json_us"]
             if previous is not None:
-                row["old_us"] = median_us(previous, samples)
+                row["old_us"] = timed[2]
                 row["old_vs_wire"] = row["old_us"] / row["wire_us"]
             rows.append(row)
     return rows
@@ -125,8 +126,6 @@ def main(argv: list[str] | None = None) -> int:
         old = load_codec(args.old) if args.old else None
     except (OSError, ImportError, SyntaxError) as exc:
         print(f"bench codec: --old {args.old}: {exc}", file=sys.stderr)
-        return 2
-    if args.old and not Path(args.old).is_file():  # pragma: no cover - load_codec has failed already
         return 2
     rows = measure(lifelike_messages(args.robots, args.ticks), args.samples, old)
     print(json.dumps(rows) if args.json else format_table(rows))
