@@ -159,6 +159,10 @@ def _read(payload: Any) -> bytes:
         raise WireError(f"payload cannot be read: {exc}") from None
 
 
+_STRICT_ONLY = frozenset(_NAMES[owner] for owner, _ in FIELD_CHECKS)
+"""Types with free-form fields always take the strict path (they are rare)."""
+
+
 def _fast(data: bytes) -> Any:
     """The message in a canonical payload of a type without free-form fields, else None."""
     if not data.startswith(_PREFIX):
@@ -171,10 +175,6 @@ def _fast(data: bytes) -> Any:
     if name in _STRICT_ONLY or _text(message, name) != data:
         return None
     return message
-
-
-_STRICT_ONLY = frozenset(_NAMES[owner] for owner, _ in FIELD_CHECKS)
-"""Types with free-form fields always take the strict path (they are rare)."""
 
 
 def decode(payload: bytes | bytearray | memoryview, expected: type | None = None) -> Any:
