@@ -88,7 +88,7 @@ class RecordingError(Exception):
 
 
 def alive_topic(run: str) -> str:
-    return f"{Keys(run).prefix}/alive"
+    return Keys(run).alive_channel
 
 
 def alive_schema_bytes() -> bytes:

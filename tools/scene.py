@@ -71,7 +71,7 @@ def entity_id(robot: int) -> str:
 
 def scene_topic(run: str) -> str:
     """The topic of a run's scene, in a recording and in the live view alike."""
-    return f"{Keys(run).prefix}/foxglove/scene"
+    return Keys(run).scene
 
 
 @dataclass(frozen=True)
