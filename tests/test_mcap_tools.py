@@ -30,8 +30,9 @@ from zenoh_helpers import client_config, stop
 
 from agents import wire
 from agents.wire import ClaimReply, Command, Event, Keys, Observation, RobotTruth, Status, WorldState
-from tools import cli, recording
-from tools.recording import Recorder, Recording
+from tools import cli
+from tools.mcap import reader as recording
+from tools.mcap.reader import Recorder, Recording
 
 ORIGINAL_GAPS_MS = [0, 5, 30, 80, 12, 50, 0, 3, 120, 20, 60, 7, 40, 90, 15, 25, 0, 70, 10, 35]
 """Gaps between the messages of the synthetic source recording (ms), irregular on purpose; ~0.7 s in all."""
@@ -348,7 +349,7 @@ def test_replay_remap(router_port, tmp_path):
 
 
 def test_replay_plan_never_feeds_the_recorded_run_by_default():
-    from tools.replay_cmd import ReplayError, _remaps, default_run, make_plan
+    from tools.commands.replay import ReplayError, _remaps, default_run, make_plan
 
     parser_args = cli.build_parser("replay").parse_args(["replay", "f.mcap"])
     plan = make_plan(parser_args, "paper")

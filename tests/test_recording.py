@@ -1,6 +1,6 @@
 """The MCAP recorder: `fallin record` as its own process against real publishers, and tools/recording.py.
 
-Every zenoh test runs real processes (a router, the recorder, a publisher: `python -m tools.bench_record publish`,
+Every zenoh test runs real processes (a router, the recorder, a publisher: `python -m tools.bench.record publish`,
 which puts wire-encoded messages of a run with timestamps and CongestionControl.BLOCK) over 127.0.0.1 on free
 ports, and reads the files back with mcap's own reader. Waits are on lines and process exits, never sleeps: the
 publisher ends with a "finished" event, on which the recorder finalizes and exits by itself.
@@ -27,8 +27,11 @@ from zenoh_helpers import REPO_ROOT, Child, expect_line, kill, start_role, stop
 
 from agents import wire
 from agents.wire import Keys, WorldState
-from tools import bench_record, cli, record_cmd, recording
-from tools.recording import Recorder, Recording, foxglove_scene_schema, scene_update
+from tools import cli
+from tools.bench import record as bench_record
+from tools.commands import record as record_cmd
+from tools.mcap import reader as recording
+from tools.mcap.reader import Recorder, Recording, foxglove_scene_schema, scene_update
 
 TIMEOUT = 30.0
 
@@ -81,7 +84,7 @@ def start_recorder(port: int, path: Path, run: str, *extra: str) -> Merged:
 
 
 def start_publisher(port: int, run: str, *extra: str) -> Merged:
-    proc = Merged(["-m", "tools.bench_record", "publish", "--run", run, "--connect", endpoint(port), *extra])
+    proc = Merged(["-m", "tools.bench.record", "publish", "--run", run, "--connect", endpoint(port), *extra])
     try:
         expect_line(proc, "ready", TIMEOUT)
     except BaseException:

@@ -19,7 +19,7 @@ import pytest
 import zenoh
 from zenoh_helpers import client_config, expect_line, free_port, kill, spawn, start_role, start_router, stop
 
-from tools import router
+from tools.commands import router
 from tools.zenoh_args import (
     DEFAULT_CONNECT,
     ENV_CONNECT,
@@ -269,7 +269,7 @@ def test_router_on_a_taken_port_exits_1():
     port = free_port()
     first = start_router(port)
     try:
-        second = spawn(["-m", "tools.router", "--listen", f"tcp/127.0.0.1:{port}"])
+        second = spawn(["-m", "tools.commands.router", "--listen", f"tcp/127.0.0.1:{port}"])
         with pytest.raises(AssertionError, match="ended"):  # never says ready
             expect_line(second, "ready", TIMEOUT)
         assert second.wait(timeout=TIMEOUT) == 1
@@ -278,14 +278,14 @@ def test_router_on_a_taken_port_exits_1():
 
 
 def test_router_runs_as_a_module_with_help():
-    proc = spawn(["-m", "tools.router", "--help"])
+    proc = spawn(["-m", "tools.commands.router", "--help"])
     usage = expect_line(proc, "usage:", TIMEOUT)
-    assert "tools.router" in usage
+    assert "tools.commands.router" in usage
     assert proc.wait(timeout=TIMEOUT) == 0
 
 
 def test_pingpong_benchmark_smoke():
-    bench = spawn(["-m", "tools.bench_pingpong", "--count", "20", "--warmup", "5", "--sizes", "200"])
+    bench = spawn(["-m", "tools.bench.pingpong", "--count", "20", "--warmup", "5", "--sizes", "200"])
     header = expect_line(bench, "payload B", 2 * TIMEOUT)
     assert "median us" in header and "p99 us" in header
     rows = [expect_line(bench, "      200", TIMEOUT) for _ in range(2)]  # express off, on
@@ -295,7 +295,7 @@ def test_pingpong_benchmark_smoke():
 
 
 def test_interrupted_benchmark_exits_and_leaves_nothing():
-    bench = spawn(["-m", "tools.bench_pingpong", "--count", "1000000", "--warmup", "0", "--sizes", "200"])
+    bench = spawn(["-m", "tools.bench.pingpong", "--count", "1000000", "--warmup", "0", "--sizes", "200"])
     measuring = expect_line(bench, "measuring:", 2 * TIMEOUT)  # its router, pong and ping are all up
     children = [int(word.rstrip(",")) for word in measuring.split()[3::3]]
     assert len(children) == 3, measuring

@@ -13,20 +13,23 @@ import sys
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "sorter": ("tools.sorter_cmd", "integrate the Toda / double-bracket sorter (Eq. 3-4, Fig. 2)"),
-    "sim": ("tools.sim", "run a scenario: world and every controller in one process"),
-    "scenarios": ("tools.scenarios_cmd", "list the built-in scenarios"),
-    "router": ("tools.router", "run the zenoh router every fallin process connects to"),
-    "world": ("tools.world_cmd", "run the world of a distributed run (robots join over zenoh)"),
-    "robot": ("tools.robot_cmd", "run one robot of a distributed run"),
-    "run": ("tools.run", "a whole distributed run: router, world and one process per robot"),
-    "bench-pingpong": ("tools.bench_pingpong", "zenoh round-trip benchmark: router + ping + pong processes"),
-    "record": ("tools.record_cmd", "record a run's zenoh traffic into an MCAP file"),
-    "info": ("tools.info_cmd", "summarize an MCAP recording: channels, counts, rates, metadata"),
-    "replay": ("tools.replay_cmd", "republish an MCAP recording with its original pacing"),
-    "analyze": ("tools.analyze_cmd", "analyze recorded runs: sorted, convergence, paths; the paper's Fig. 4 plots"),
-    "bench-record": ("tools.bench_record", "recorder throughput benchmark: router + recorder + publisher processes"),
-    "acl": ("tools.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
+    "sorter": ("tools.commands.sorter", "integrate the Toda / double-bracket sorter (Eq. 3-4, Fig. 2)"),
+    "sim": ("tools.commands.sim", "run a scenario: world and every controller in one process"),
+    "scenarios": ("tools.commands.scenarios", "list the built-in scenarios"),
+    "router": ("tools.commands.router", "run the zenoh router every fallin process connects to"),
+    "world": ("tools.commands.world", "run the world of a distributed run (robots join over zenoh)"),
+    "robot": ("tools.commands.robot", "run one robot of a distributed run"),
+    "run": ("tools.commands.run", "a whole distributed run: router, world and one process per robot"),
+    "bench-pingpong": ("tools.bench.pingpong", "zenoh round-trip benchmark: router + ping + pong processes"),
+    "record": ("tools.commands.record", "record a run's zenoh traffic into an MCAP file"),
+    "info": ("tools.commands.info", "summarize an MCAP recording: channels, counts, rates, metadata"),
+    "replay": ("tools.commands.replay", "republish an MCAP recording with its original pacing"),
+    "analyze": (
+        "tools.commands.analyze",
+        "analyze recorded runs: sorted, convergence, paths; the paper's Fig. 4 plots",
+    ),
+    "bench-record": ("tools.bench.record", "recorder throughput benchmark: router + recorder + publisher processes"),
+    "acl": ("tools.commands.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
 }
 
 

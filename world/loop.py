@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from agents.wire import Command, WorldState
-from tools.progress import Progress
+from tools.terminal import Progress
 from world.monitor import ConvergenceMonitor, summary
 from world.scenario import Scenario
 from world.world import World

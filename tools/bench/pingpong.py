@@ -1,6 +1,6 @@
 """Zenoh round-trip benchmark between two processes through a fallin router.
 
-    python -m tools.bench_pingpong --count 2000
+    python -m tools.bench.pingpong --count 2000
 
 starts a router on a free 127.0.0.1 port, a `pong` process that echoes every sample it gets on
 fallin/bench/ping to fallin/bench/pong, and a `ping` process that sends one sample at a time and times the
@@ -10,8 +10,8 @@ microseconds for a small (~200 B) and a ~4 KiB payload, with and without zenoh's
 
 The roles also run on their own against any router, e.g. on two machines:
 
-    python -m tools.bench_pingpong --role pong --connect tcp/ROUTER:7447
-    python -m tools.bench_pingpong --role ping --connect tcp/ROUTER:7447 --count 5000
+    python -m tools.bench.pingpong --role pong --connect tcp/ROUTER:7447
+    python -m tools.bench.pingpong --role ping --connect tcp/ROUTER:7447 --count 5000
 
 Exit status: 0 measured, 1 a process failed or a reply timed out, 2 bad arguments.
 """
@@ -34,7 +34,7 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
-from tools.children import expect, spawn, stop_group
+from tools.procs import expect, spawn, stop_group
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -256,17 +256,17 @@ def _orchestrate(args: argparse.Namespace) -> int:
 
 def _measure(args: argparse.Namespace, start: Callable[[str, list[str]], subprocess.Popen]) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = start("router", ["-m", "tools.router", "--listen", endpoint])
+    router = start("router", ["-m", "tools.commands.router", "--listen", endpoint])
     if expect(router, "ready", READY_TIMEOUT)[0] is None:
         print("bench: the router did not start", file=sys.stderr)
         return 1
-    pong = start("pong", ["-m", "tools.bench_pingpong", "--role", "pong", "--connect", endpoint])
+    pong = start("pong", ["-m", "tools.bench.pingpong", "--role", "pong", "--connect", endpoint])
     if expect(pong, "ready", READY_TIMEOUT)[0] is None:
         print("bench: the pong process did not start", file=sys.stderr)
         return 1
     passed = ["--count", str(args.count), "--warmup", str(args.warmup), "--sizes", args.sizes]
     passed += ["--express", args.express, "--json-lines"]
-    ping = start("ping", ["-m", "tools.bench_pingpong", "--role", "ping", "--connect", endpoint, *passed])
+    ping = start("ping", ["-m", "tools.bench.pingpong", "--role", "ping", "--connect", endpoint, *passed])
     print(f"measuring: router pid {router.pid}, pong pid {pong.pid}, ping pid {ping.pid}", flush=True)
     first, lines = expect(ping, "result ", READY_TIMEOUT + REPLY_TIMEOUT)
     results = [first] if first else []
@@ -311,7 +311,7 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m tools.bench_pingpong",
+        prog="python -m tools.bench.pingpong",
         description=(__doc__ or "").strip(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -16,8 +16,8 @@ import math
 import sys
 
 from agents.wire import WireError, check_run
-from tools.progress import print_summary
-from tools.sim import add_scenario_arguments, scenario_from_args
+from tools.commands.sim import add_scenario_arguments, scenario_from_args
+from tools.terminal import print_summary
 from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
 from world import scenario as scenarios
 from world.server import CLOCKS, ServerOptions, WorldServer, write_stats

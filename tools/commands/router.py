@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.router", description=(__doc__ or "").strip())
+    parser = argparse.ArgumentParser(prog="python -m tools.commands.router", description=(__doc__ or "").strip())
     add_arguments(parser)
     return run(parser.parse_args(argv))
 

@@ -1,6 +1,6 @@
 """Recorder throughput benchmark: the highest message rate `fallin record` keeps without losing a message.
 
-    python -m tools.bench_record [--robots 64] [--seconds 3] [--rates 10,20,40] [--json]
+    python -m tools.bench.record [--robots 64] [--seconds 3] [--rates 10,20,40] [--json]
 
 starts a router on a free 127.0.0.1 port and, for each rate (ticks per second), a `fallin record` process and
 a publisher process that sends a run's traffic for that many robots: per tick, one observation per robot
@@ -15,7 +15,7 @@ the highest rate sustained without loss.
 
 The publisher also runs on its own (the tests use it):
 
-    python -m tools.bench_record publish --run R --robots N --tick-rate HZ --ticks T [--finish] [--token]
+    python -m tools.bench.record publish --run R --robots N --tick-rate HZ --ticks T [--finish] [--token]
         [zenoh flags]
 
 It prints `ready` once every key has a matching subscriber, then `sent {json}` (counts per key) when done, and
@@ -41,9 +41,9 @@ import zenoh
 
 from agents import wire
 from agents.wire import Command, Event, Fiducial, Keys, LaserScan, Observation, RobotTruth, Status, WorldState
-from tools.bench_pingpong import _wait_matching
-from tools.children import drain, expect, spawn, stop_group
-from tools.recording import Recording, alive_topic, scene_topic
+from tools.bench.pingpong import _wait_matching
+from tools.mcap.reader import Recording, alive_topic, scene_topic
+from tools.procs import drain, expect, spawn, stop_group
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -182,7 +182,7 @@ def trial(endpoint: str, workdir: Path, robots: int, tick_rate: float, ticks: in
         if ready is None:
             raise RuntimeError(f"the recorder did not start (status {recorder.poll()})")
         publisher = spawn(
-            ["-m", "tools.bench_record", "publish", "--run", run, "--robots", str(robots), "--tick-rate",
+            ["-m", "tools.bench.record", "publish", "--run", run, "--robots", str(robots), "--tick-rate",
              str(tick_rate), "--ticks", str(ticks), "--finish", "--connect", endpoint],
             merge_stderr=True,
         )  # fmt: skip
@@ -351,7 +351,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.bench_record", description=(__doc__ or "").strip(),
+    parser = argparse.ArgumentParser(prog="python -m tools.bench.record", description=(__doc__ or "").strip(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     add_arguments(parser)
     return run(parser.parse_args(argv))

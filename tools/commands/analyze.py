@@ -32,7 +32,7 @@ import numpy as np
 
 from agents import wire
 from agents.wire import Event, Keys, Status, WireError, WorldState
-from tools.recording import Overview, Recording, RecordingError, status_line
+from tools.mcap.reader import Overview, Recording, RecordingError, status_line
 from world.monitor import ConvergenceMonitor, is_sorted
 from world.scenario import ConvergenceParams
 

@@ -17,7 +17,7 @@ import argparse
 import json
 import sys
 
-from tools.recording import Overview, RecordingError, open_recording, status_line
+from tools.mcap.reader import Overview, RecordingError, open_recording, status_line
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,14 +1,14 @@
 """Lockstep benchmark: how fast a distributed run ticks, next to the same run in one process, and how long a
 robot takes to answer, next to a raw zenoh ping-pong over the same path.
 
-    python -m tools.bench_lockstep [--robots 4,16,64] [--ticks 200]
+    python -m tools.bench.lockstep [--robots 4,16,64] [--ticks 200]
 
 For each n it runs `fallin run --clock lockstep` (router, world and n robot processes on 127.0.0.1; lifelike
 profile, random scenario) for --ticks ticks and reads the world's summary and its --stats file: ticks per wall
 second of the world's loop, and the observation-to-command round trip the world measures (from the put of a
 robot's observation to the arrival of that robot's command, for every robot and tick). Beside it: the same
-scenario simulated in this process (`tools.sim.simulate`, the loop of `fallin sim`), and a raw zenoh ping-pong
-(`tools.bench_pingpong`: ping -> router -> pong -> router -> ping, the path of an observation and its command)
+scenario simulated in this process (`tools.commands.sim.simulate`, the loop of `fallin sim`), and a raw zenoh ping-pong
+(`tools.bench.pingpong`: ping -> router -> pong -> router -> ping, the path of an observation and its command)
 with a payload the size of one observation. Both runs of a row do exactly the same ticks (lockstep is
 deterministic), unless the robots converge first.
 
@@ -30,8 +30,8 @@ import time
 from collections.abc import Sequence
 
 from agents.wire import encode
-from tools.bench_pingpong import summarize
-from tools.sim import simulate
+from tools.bench.pingpong import summarize
+from tools.commands.sim import simulate
 from tools.zenoh_args import stop_on_signals
 from world import scenario as scenarios
 from world.world import World
@@ -89,7 +89,7 @@ def _percentiles_us(samples_us: Sequence[float]) -> dict[str, float]:
 
 def _pingpong(sizes: Sequence[int], count: int, stop: threading.Event) -> dict[int, dict[str, float]]:
     """size -> {median_us, p99_us} of a raw zenoh ping-pong (express off, as the world and robots publish)."""
-    argv = ["tools.bench_pingpong", "--count", str(count), "--warmup", "200", "--express", "off"]
+    argv = ["tools.bench.pingpong", "--count", str(count), "--warmup", "200", "--express", "off"]
     status, out, err = _child([*argv, "--sizes", ",".join(map(str, sizes))], stop)
     rows = {}
     if status != 0 and not stop.is_set():
@@ -209,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print(format_table(rows, pings))
     print("obs->cmd: measured in the world, put of a robot's observation to arrival of its command (all robots, ticks)")
-    print("ping-pong: tools.bench_pingpong, express off, payload = one observation; ping -> router -> pong -> back")
+    print("ping-pong: tools.bench.pingpong, express off, payload = one observation; ping -> router -> pong -> back")
     if not all(row["same_ticks"] for row in rows):
         print("* the in-process run converged at another tick (it should not: lockstep is deterministic)")
     if any(row["late"] for row in rows):
@@ -219,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m tools.bench_lockstep",
+        prog="python -m tools.bench.lockstep",
         description=(__doc__ or "").strip(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -1,4 +1,4 @@
-"""How often and how fast runs converge, beside the paper's figures: `python -m tools.bench_convergence`.
+"""How often and how fast runs converge, beside the paper's figures: `python -m tools.bench.convergence`.
 
 Runs each scenario in one process (`fallin sim`) for a range of seeds, in both profiles, on every core, and
 prints the share of seeds that ended sorted and converged and the quartiles of their convergence times.
@@ -13,7 +13,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from tools.sim import simulate
+from tools.commands.sim import simulate
 from world import scenario as scenarios
 
 # The paper's Section 5: approximate convergence times (s) of its Fig. 4 rows.

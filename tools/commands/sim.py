@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 from agents import controller
 from agents.wire import Command, Observation, WorldState
-from tools.progress import print_summary
+from tools.terminal import print_summary
 from world import scenario as scenarios
 from world.loop import TickLoop
 from world.monitor import exit_status
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     recording = None
     if getattr(args, "record", None):
-        from tools.recording import SimRecording  # only a recording sim needs mcap
+        from tools.mcap.reader import SimRecording  # only a recording sim needs mcap
 
         try:
             recording = SimRecording(args.record, args.run, scenario)

@@ -578,7 +578,7 @@ def sim_time_ns(t: float) -> int:
 
 
 class SimRecording:
-    """Records `tools.sim.simulate` into `path`, as `fallin record` would record the same run over zenoh: pass
+    """Records `tools.commands.sim.simulate` into `path`, as `fallin record` would record the same run over zenoh: pass
     `observe` among simulate's observers, then `finish(report)`. Every message is `wire.encode`d on the keys of
     run `run`; the clock is simulated time. It writes the initial world state and a "started" event first, each
     tick's observations, commands and statuses (log time = the observations' time) and the world state after
