@@ -31,7 +31,7 @@ from pathlib import Path
 import pytest
 
 from agents import controller
-from tools.commands.sim import simulate
+from tools.inprocess import simulate
 from tools.zenoh_args import free_port
 from world import scenario as scenarios
 from world.monitor import inversions

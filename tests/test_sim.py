@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents import sorter
-from tools.commands.sim import simulate
+from tools.inprocess import simulate
 from world import scenario as sc
 
 ROOT = Path(__file__).resolve().parents[1]

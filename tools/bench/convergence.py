@@ -13,7 +13,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from tools.commands.sim import simulate
+from tools.inprocess import simulate
 from world import scenario as scenarios
 
 # The paper's Section 5: approximate convergence times (s) of its Fig. 4 rows.

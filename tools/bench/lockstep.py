@@ -31,7 +31,7 @@ from collections.abc import Sequence
 
 from agents.wire import encode
 from tools.bench.pingpong import summarize
-from tools.commands.sim import simulate
+from tools.inprocess import simulate
 from tools.zenoh_args import stop_on_signals
 from world import scenario as scenarios
 from world.world import World

@@ -28,8 +28,7 @@ import threading
 import time
 
 from agents.wire import WireError, check_run
-from tools.commands.sim import add_scenario_arguments, scenario_from_args
-from tools.commands.world import add_run_arguments
+from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
 from tools.zenoh_args import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG, free_port, stop_on_signals
 from world import scenario as scenarios
 

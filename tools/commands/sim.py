@@ -7,33 +7,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable
 
-from agents import controller
-from agents.wire import Command, Observation, WorldState
+from tools.inprocess import simulate
+from tools.options import add_scenario_arguments, scenario_from_args
 from tools.terminal import print_summary
 from world import scenario as scenarios
-from world.loop import TickLoop
 from world.monitor import exit_status
-
-# Called once per tick with what was observed, what was commanded, and the ground truth that followed.
-TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, controller.Memory], WorldState], None]
-
-
-def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options every command that builds a scenario shares (sim, world, run)."""
-    parser.add_argument("--scenario", default="paper-a", help="built-in name or a .toml path (default paper-a)")
-    parser.add_argument("--profile", choices=sorted(scenarios.PROFILES), help="override the scenario's profile")
-    parser.add_argument("--robots", type=int, help="number of robots (random: any n; paper-*: the first n)")
-    parser.add_argument("--seed", type=int, help="seed of the layout (random), the noise and the controllers")
-    parser.add_argument("--max-time", type=float, help="simulated seconds before giving up (default 900)")
-    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-
-
-def scenario_from_args(args: argparse.Namespace) -> scenarios.Scenario:
-    return scenarios.load(
-        args.scenario, profile=args.profile, robots=args.robots, seed=args.seed, max_time=args.max_time
-    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,22 +23,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also write the run into an MCAP file, as `fallin record` would (read it with fallin info/analyze/replay)",
     )
     parser.add_argument("--run", default="sim", help="run name of the recorded keys, fallin/RUN/... (default sim)")
-
-
-def simulate(scenario: scenarios.Scenario, observers: tuple[TickObserver, ...] = ()) -> dict:
-    """Run `scenario` to convergence or its max time and return the summary."""
-    loop = TickLoop(scenario)
-    params = scenario.profile.controller
-    memories = {spec.id: controller.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
-    while loop.running:
-        observations = loop.world.observe()
-        commands = {}
-        for robot_id, obs in observations.items():
-            commands[robot_id], memories[robot_id] = controller.step(obs, memories[robot_id], params)
-        state = loop.step(commands)
-        for observer in observers:
-            observer(observations, commands, memories, state)
-    return loop.report()
 
 
 def run(args: argparse.Namespace) -> int:

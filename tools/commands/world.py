@@ -12,41 +12,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 from agents.wire import WireError, check_run
-from tools.commands.sim import add_scenario_arguments, scenario_from_args
+from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
 from tools.terminal import print_summary
 from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
 from world import scenario as scenarios
-from world.server import CLOCKS, ServerOptions, WorldServer, write_stats
-
-
-def _positive(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
-
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options `fallin world` shares with `fallin run` (besides the scenario's)."""
-    parser.add_argument(
-        "--clock",
-        choices=CLOCKS,
-        default="lockstep",
-        help="lockstep (default): each tick waits for every robot's command; realtime: ticks on the wall clock",
-    )
-    parser.add_argument("--rate", type=_positive, default=1.0, help="realtime: simulated seconds per wall second")
-    parser.add_argument("--start-timeout", type=_positive, default=30.0, help="seconds to wait for the robots (30)")
-    parser.add_argument(
-        "--command-timeout", type=_positive, default=2.0, help="lockstep: seconds to wait for a tick's commands (2)"
-    )
-    parser.add_argument(
-        "--deadman", type=_positive, default=1.0, help="realtime: stop a robot silent for this many seconds (1)"
-    )
-    parser.add_argument("--stats", metavar="FILE", help="write timing samples (JSON) to FILE at the end")
+from world.server import ServerOptions, WorldServer, write_stats
 
 
 def _say(text: str) -> None:

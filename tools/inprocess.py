@@ -1,0 +1,33 @@
+"""The in-process loop: the world and every robot's controller, tick by tick, in one process.
+
+This is one of the two thin loops around the same `controller.step` (the other is the robot process,
+agents/robot.py); in lockstep the distributed run ends on exactly the floats of this one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from agents import controller
+from agents.wire import Command, Observation, WorldState
+from world.loop import TickLoop
+from world.scenario import Scenario
+
+# Called once per tick with what was observed, what was commanded, and the ground truth that followed.
+TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, controller.Memory], WorldState], None]
+
+
+def simulate(scenario: Scenario, observers: tuple[TickObserver, ...] = ()) -> dict:
+    """Run `scenario` to convergence or its max time and return the summary."""
+    loop = TickLoop(scenario)
+    params = scenario.profile.controller
+    memories = {spec.id: controller.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
+    while loop.running:
+        observations = loop.world.observe()
+        commands = {}
+        for robot_id, obs in observations.items():
+            commands[robot_id], memories[robot_id] = controller.step(obs, memories[robot_id], params)
+        state = loop.step(commands)
+        for observer in observers:
+            observer(observations, commands, memories, state)
+    return loop.report()
