@@ -18,11 +18,8 @@ Exit status: 0 measured, 1 a run failed, 2 bad arguments. Ctrl-C stops the curre
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -32,6 +29,7 @@ from collections.abc import Sequence
 from agents.wire import encode
 from tools.bench.pingpong import summarize
 from tools.inprocess import simulate
+from tools.procs import Child
 from tools.zenoh_args import stop_on_signals
 from world import scenario as scenarios
 from world.world import World
@@ -50,32 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _child(argv: list[str], stop: threading.Event) -> tuple[int, str, str]:
     """Run `python -m <argv>` to the end (SIGINT it when `stop` is set); its exit status, stdout and stderr."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,  # our Ctrl-C is forwarded below, in order, not sprayed over the whole tree
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    forwarded = threading.Event()
-
-    def forward() -> None:
-        stop.wait()
-        if not forwarded.is_set() and proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                proc.send_signal(signal.SIGINT)
-
-    threading.Thread(target=forward, name="bench-forward", daemon=True).start()
-    try:
-        out, err = proc.communicate(timeout=RUN_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
-    finally:
-        forwarded.set()
-    return proc.returncode, out or "", err or ""
+    proc = Child(["-m", *argv], stderr="pipe")  # a group of its own: our Ctrl-C is forwarded in order
+    status = proc.finish(RUN_TIMEOUT, stop, grace=30)
+    return status, "\n".join(proc.out), "\n".join(proc.err)
 
 
 def _failed(what: str, status: int, err: str) -> None:

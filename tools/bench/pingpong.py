@@ -19,14 +19,11 @@ Exit status: 0 measured, 1 a process failed or a reply timed out, 2 bad argument
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib.metadata
 import json
 import math
-import os
 import queue
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -34,7 +31,7 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
-from tools.procs import expect, spawn, stop_group
+from tools.procs import Child
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -210,22 +207,20 @@ def _orchestrate(args: argparse.Namespace) -> int:
     """Router, pong, ping: each a subprocess in its own process group. SIGINT/SIGTERM here is forwarded to them
     (and ends the run), so an interrupted benchmark leaves nothing behind either."""
     with stop_on_signals() as stop:
-        started: list[tuple[str, subprocess.Popen]] = []
+        started: list[tuple[str, Child]] = []
         lock = threading.Lock()
 
         def forward() -> None:  # on a signal (or at the end), SIGINT every child still running
             stop.wait()
             with lock:
                 for _, proc in started:
-                    if proc.poll() is None:
-                        with contextlib.suppress(ProcessLookupError):
-                            os.killpg(proc.pid, signal.SIGINT)
+                    proc.send(signal.SIGINT)
 
-        def start(name: str, argv: list[str]) -> subprocess.Popen:
+        def start(name: str, argv: list[str]) -> Child:
             with lock:
                 if stop.is_set():
                     raise InterruptedError
-                proc = spawn(argv)
+                proc = Child(argv)
                 started.append((name, proc))
                 return proc
 
@@ -244,7 +239,7 @@ def _orchestrate(args: argparse.Namespace) -> int:
             forwarder.join()
             started.extend(started_now)
             for name, proc in reversed(started):  # ping, pong, then the router
-                code = stop_group(proc)
+                code, _ = proc.stop()
                 if code != 0 and not interrupted:
                     print(f"bench: {name} exited with status {code}", file=sys.stderr)
                     status = 1
@@ -254,25 +249,23 @@ def _orchestrate(args: argparse.Namespace) -> int:
         return status
 
 
-def _measure(args: argparse.Namespace, start: Callable[[str, list[str]], subprocess.Popen]) -> int:
+def _measure(args: argparse.Namespace, start: Callable[[str, list[str]], Child]) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = start("router", ["-m", "tools.commands.router", "--listen", endpoint])
-    if expect(router, "ready", READY_TIMEOUT)[0] is None:
+    if not router.ready(timeout=READY_TIMEOUT):
         print("bench: the router did not start", file=sys.stderr)
         return 1
     pong = start("pong", ["-m", "tools.bench.pingpong", "--role", "pong", "--connect", endpoint])
-    if expect(pong, "ready", READY_TIMEOUT)[0] is None:
+    if not pong.ready(timeout=READY_TIMEOUT):
         print("bench: the pong process did not start", file=sys.stderr)
         return 1
     passed = ["--count", str(args.count), "--warmup", str(args.warmup), "--sizes", args.sizes]
     passed += ["--express", args.express, "--json-lines"]
     ping = start("ping", ["-m", "tools.bench.pingpong", "--role", "ping", "--connect", endpoint, *passed])
     print(f"measuring: router pid {router.pid}, pong pid {pong.pid}, ping pid {ping.pid}", flush=True)
-    first, lines = expect(ping, "result ", READY_TIMEOUT + REPLY_TIMEOUT)
-    results = [first] if first else []
-    while first is not None and (line := lines.get()) is not None:  # ping's own timeouts bound this
-        if line.startswith("result "):
-            results.append(line)
+    first = ping.wait_for("^result ", timeout=READY_TIMEOUT + REPLY_TIMEOUT)
+    # ping's own timeouts bound the wait for the rest
+    results = [line for line in ping.rest(timeout=None) if line.startswith("result ")] if first else []
     ping_status = ping.wait()
     if ping_status != 0 or not results:
         print(f"bench: the ping process failed (status {ping_status})", file=sys.stderr)

@@ -31,7 +31,6 @@ import contextlib
 import json
 import math
 import random
-import subprocess
 import sys
 import tempfile
 import time
@@ -43,7 +42,7 @@ from agents import wire
 from agents.wire import Command, Event, Fiducial, Keys, LaserScan, Observation, RobotTruth, Status, WorldState
 from tools.bench.pingpong import _wait_matching
 from tools.mcap.reader import Recording, alive_topic, scene_topic
-from tools.procs import drain, expect, spawn, stop_group
+from tools.procs import Child
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -172,35 +171,31 @@ def trial(endpoint: str, workdir: Path, robots: int, tick_rate: float, ticks: in
     run = f"bench-{robots}-{int(tick_rate * 1000)}"
     path = workdir / f"{run}.mcap"
     extra = ["--queue", str(queue_size)] if queue_size else []
-    recorder = spawn(
+    recorder = Child(
         ["-m", "tools.cli", "record", str(path), "--run", run, "--force", "--connect", endpoint, *extra],
-        merge_stderr=True,
+        stderr="merge",
     )
     publisher = None
     try:
-        ready, rec_lines = expect(recorder, "fallin record: ready", READY_TIMEOUT)
-        if ready is None:
+        if not recorder.ready(timeout=READY_TIMEOUT):
             raise RuntimeError(f"the recorder did not start (status {recorder.poll()})")
-        publisher = spawn(
+        publisher = Child(
             ["-m", "tools.bench.record", "publish", "--run", run, "--robots", str(robots), "--tick-rate",
              str(tick_rate), "--ticks", str(ticks), "--finish", "--connect", endpoint],
-            merge_stderr=True,
+            stderr="merge",
         )  # fmt: skip
-        sent_line, _ = expect(publisher, "sent ", READY_TIMEOUT + ticks / tick_rate * 4 + 30)
+        sent_line = publisher.wait_for("^sent ", timeout=READY_TIMEOUT + ticks / tick_rate * 4 + 30)
         if sent_line is None:
             raise RuntimeError(f"the publisher did not finish (status {publisher.poll()})")
-        sent = json.loads(sent_line[len("sent ") :])
-        try:
-            status = recorder.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            status = stop_group(recorder)
-        tail = drain(rec_lines, 5)
+        sent = json.loads(sent_line.string[len("sent ") :])
+        status = recorder.finish(timeout=60)
+        tail = recorder.rest(timeout=5)
         if status != 0:
             raise RuntimeError(f"the recorder exited with status {status}: {' / '.join(tail[-3:])}")
     finally:
         if publisher is not None:
-            stop_group(publisher)
-        stop_group(recorder)
+            publisher.stop()
+        recorder.stop()
     missed = next((int(line.split()[1]) for line in tail if line.startswith("missed ")), -1)
     recording = Recording(path)
     derived = {scene_topic(run), alive_topic(run), Keys(run).world_events}
@@ -273,10 +268,9 @@ def _sweep(endpoint: str, workdir: Path, args: argparse.Namespace) -> list[dict]
 def _orchestrate(args: argparse.Namespace) -> int:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    router = spawn(["-m", "tools.cli", "router", "--listen", endpoint], merge_stderr=True)
+    router = Child(["-m", "tools.cli", "router", "--listen", endpoint], stderr="merge")
     try:
-        ready, _ = expect(router, "ready", READY_TIMEOUT)
-        if ready is None:
+        if not router.ready(timeout=READY_TIMEOUT):
             print("bench record: the router did not start", file=sys.stderr)
             return 1
         with tempfile.TemporaryDirectory(prefix="fallin-bench-record-") as tmp:
@@ -287,7 +281,7 @@ def _orchestrate(args: argparse.Namespace) -> int:
         print(f"bench record: {exc}", file=sys.stderr)
         return 1
     finally:
-        stop_group(router)
+        router.stop()
     best = max((row for row in rows if row["ok"]), key=lambda row: row["rate"], default=None)
     if args.json:
         print(json.dumps({"robots": args.robots, "rows": rows, "best": best}))

@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import os
-import queue
 import secrets
 import signal
 import subprocess
@@ -29,6 +27,7 @@ import time
 
 from agents.wire import WireError, check_run
 from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
+from tools.procs import Child, child_environment
 from tools.zenoh_args import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG, free_port, stop_on_signals
 from world import scenario as scenarios
 
@@ -61,18 +60,6 @@ def fresh_run_name() -> str:
     return f"run-{os.getpid()}-{secrets.token_hex(4)}"
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """Linux: the child gets SIGTERM if this process dies without stopping it (e.g. SIGKILL)."""
-    if _PRCTL is not None:
-        _PRCTL(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
-_PRCTL = None
-if sys.platform.startswith("linux"):
-    with contextlib.suppress(OSError, AttributeError):
-        _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
-
-
 class Orchestra:
     """The processes of one run, started and stopped in order."""
 
@@ -85,45 +72,33 @@ class Orchestra:
         self.name = name
         self.stop = stop
         self.pgid = 0  # the router leads the group; the others join it
-        self.router: subprocess.Popen | None = None
-        self.world: subprocess.Popen | None = None
-        self.robots: dict[int, subprocess.Popen] = {}
-        self.recorder: subprocess.Popen | None = None
+        self.router: Child | None = None
+        self.world: Child | None = None
+        self.robots: dict[int, Child] = {}
+        self.recorder: Child | None = None
         self.endpoint = ""
 
-    def _spawn(self, argv: list[str], stdout=None, stderr=None) -> subprocess.Popen:
-        return subprocess.Popen(
-            [sys.executable, "-m", "tools.cli", *argv],
-            stdin=subprocess.DEVNULL,
+    def _spawn(self, argv: list[str], stdout: str | int | None = None, **streams) -> Child:
+        return Child(
+            ["-m", "tools.cli", *argv],
             stdout=stdout,
-            stderr=stderr,
-            process_group=self.pgid,
-            preexec_fn=_die_with_parent if _PRCTL is not None else None,
-            env=_child_environment(),
+            group=self.pgid,
+            env=child_environment(drop=(ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG)),
+            die_with_parent=True,
+            **streams,
         )
 
     def _start_router(self) -> bool:
         for _ in range(ROUTER_ATTEMPTS):
             self.endpoint = f"tcp/127.0.0.1:{free_port()}"
             self.pgid = 0
-            router = self._spawn(["router", "--listen", self.endpoint], stdout=subprocess.PIPE)
-            self.router = router
-            self.pgid = router.pid
-            lines: queue.Queue[str | None] = queue.Queue()
-            threading.Thread(target=_pump, args=(router.stdout, lines), name="fallin-run-router", daemon=True).start()
-            deadline = time.monotonic() + ROUTER_READY_TIMEOUT
-            while not self.stop.is_set() and (remaining := deadline - time.monotonic()) > 0:
-                try:
-                    line = lines.get(timeout=min(remaining, 0.5))
-                except queue.Empty:
-                    continue
-                if line is None:
-                    break
-                if line.startswith("ready"):
-                    return True
+            self.router = self._spawn(["router", "--listen", self.endpoint], stdout="pipe")
+            self.pgid = self.router.pid
+            if self.router.ready("out", ROUTER_READY_TIMEOUT, self.stop):
+                return True
             if self.stop.is_set():
                 return False
-            _stop(router, "router")  # it failed (e.g. the port was taken meanwhile): another port
+            _stop(self.router, "router")  # it failed (e.g. the port was taken meanwhile): another port
         say("the zenoh router did not start")
         return False
 
@@ -134,16 +109,8 @@ class Orchestra:
         argv = ["record", self.args.record, "--run", self.name, "--connect", self.endpoint]
         for key, value in (("scenario", sc.name), ("profile", sc.profile.name), ("seed", sc.seed)):
             argv += ["--metadata", f"{key}={value}"]
-        self.recorder = self._spawn(argv, stdout=sys.stderr.fileno(), stderr=subprocess.PIPE)
-        ready = threading.Event()
-        threading.Thread(
-            target=_forward_lines, args=(self.recorder.stderr, ready), name="fallin-run-recorder", daemon=True
-        ).start()
-        deadline = time.monotonic() + ROUTER_READY_TIMEOUT
-        while not ready.wait(0.25):
-            if self.stop.is_set() or self.recorder.poll() is not None or time.monotonic() > deadline:
-                break
-        if ready.is_set() and self.recorder.poll() is None:
+        self.recorder = self._spawn(argv, stdout=sys.stderr.fileno(), stderr="pipe", echo_err=sys.stderr)
+        if self.recorder.ready("err", ROUTER_READY_TIMEOUT, self.stop) and self.recorder.poll() is None:
             return True
         if not self.stop.is_set():
             say(f"the recorder did not start (status {self.recorder.poll()})")
@@ -213,10 +180,8 @@ class Orchestra:
         """Stop whatever is still running: the world, the robots, then the router; kill what lingers."""
         if self.world is not None and self.world.poll() is None:
             _stop(self.world, "world", grace=WORLD_GRACE)
-        for proc in self.robots.values():
-            if proc.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    proc.send_signal(signal.SIGINT)
+        for proc in self.robots.values():  # all at once: they leave in parallel
+            proc.send(signal.SIGINT)
         for rid, proc in self.robots.items():
             _stop(proc, f"robot {rid}")
         if self.recorder is not None:  # it leaves on "finished"; SIGINT makes it close the file all the same
@@ -230,44 +195,12 @@ class Orchestra:
                 os.killpg(self.pgid, signal.SIGKILL)  # anything of the group still there (nothing, normally)
 
 
-def _child_environment() -> dict[str, str]:
-    """Ours, minus the zenoh settings of the environment: a run is self-contained on 127.0.0.1 (a FALLIN_LISTEN
-    meant for one process would have them all listen on one port, a FALLIN_MODE=peer would bypass the router)."""
-    settings = {ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG}
-    return {**{k: v for k, v in os.environ.items() if k not in settings}, "PYTHONUNBUFFERED": "1"}
-
-
-def _pump(stream, lines: queue.Queue) -> None:
-    """Read the router's stdout (its ready line) into `lines`; None at EOF."""
-    with stream:
-        for line in stream:
-            lines.put(line.decode("utf-8", "replace"))
-    lines.put(None)
-
-
-def _forward_lines(stream, ready: threading.Event) -> None:
-    """Copy the recorder's stderr to ours, line by line; set `ready` on its ready line (and at EOF)."""
-    with stream:
-        for line in stream:
-            text = line.decode("utf-8", "replace")
-            sys.stderr.write(text)
-            sys.stderr.flush()
-            if text.startswith("fallin record: ready"):
-                ready.set()
-    ready.set()
-
-
-def _stop(proc: subprocess.Popen, what: str, grace: float = STOP_GRACE) -> int:
-    """SIGINT `proc` (if it runs), wait `grace` seconds, SIGKILL it if it is still there. Its exit status."""
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            proc.send_signal(signal.SIGINT)
-    try:
-        return proc.wait(timeout=grace)
-    except subprocess.TimeoutExpired:
+def _stop(proc: Child, what: str, grace: float = STOP_GRACE) -> int:
+    """SIGINT `proc` alone (if it runs), SIGKILL it if it is still there after `grace` seconds. Its exit status."""
+    status, killed = proc.stop(grace)
+    if killed:
         say(f"{what} (pid {proc.pid}) ignored SIGINT for {grace:g} s: killed")
-        proc.kill()
-        return proc.wait()
+    return status
 
 
 def run(args: argparse.Namespace) -> int:
