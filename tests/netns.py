@@ -32,14 +32,12 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
-import queue
 import re
 import shutil
 import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +47,8 @@ if str(Path(__file__).resolve().parent) not in sys.path:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from zenoh_helpers import stop  # noqa: E402
+
+from tools import procs  # noqa: E402
 
 NETNS_PREFIX = "fallin-test-"
 LINK_PREFIX = "fl"
@@ -232,43 +232,27 @@ class Lan:
         return left
 
 
-def _pump(stream, lines: queue.Queue) -> None:
-    with stream:
-        for line in stream:
-            lines.put((time.monotonic(), line.rstrip("\n")))
-    lines.put((time.monotonic(), None))
+_STREAMS = {"stdout": "out", "stderr": "err"}
 
 
 class NsProcess:
     """`python ARGV` inside `host`'s namespace (host None: in this process's namespace), with `env` (and the
-    repository importable; the caller's FALLIN_* variables left out), in a new session. stdout and stderr are read
-    line by line into queues; `expect()` waits for a line."""
+    repository importable; the caller's FALLIN_* variables left out), in a new session, supervised by
+    tools/procs.py. stdout and stderr are read line by line; `expect()` waits for a line."""
 
     def __init__(self, host: Host | None, argv: Sequence[str], env: Mapping[str, str], name: str | None = None) -> None:
         self.host = host
         self.name = name or (host.role if host else str(argv[:3]))
-        full_env = {key: value for key, value in os.environ.items() if not key.startswith("FALLIN_")}
-        full_env.update(env)
-        full_env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO_ROOT), os.environ.get("PYTHONPATH")]))
-        full_env["PYTHONUNBUFFERED"] = "1"
+        pythonpath = os.pathsep.join(filter(None, [str(REPO_ROOT), os.environ.get("PYTHONPATH")]))
+        full_env = procs.child_environment(drop_prefix="FALLIN_", **{**env, "PYTHONPATH": pythonpath})
         command = [sys.executable, *argv]
-        self.proc = subprocess.Popen(
+        self.proc = procs.Child(
             host.argv(command) if host else command,
+            python=False,
+            stderr="pipe",
             cwd=REPO_ROOT,
             env=full_env,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            start_new_session=True,
         )
-        self.queues: dict[str, queue.Queue] = {"stdout": queue.Queue(), "stderr": queue.Queue()}
-        self.seen: dict[str, list[str]] = {"stdout": [], "stderr": []}
-        self._eof = {"stdout": False, "stderr": False}
-        for stream_name in ("stdout", "stderr"):
-            threading.Thread(
-                target=_pump, args=(getattr(self.proc, stream_name), self.queues[stream_name]), daemon=True
-            ).start()
 
     @property
     def pid(self) -> int:
@@ -277,58 +261,21 @@ class NsProcess:
     def expect(self, stream: str, pattern: str, timeout: float) -> tuple[float, re.Match]:
         """The next line on `stream` ("stdout"/"stderr") matching the regex `pattern` (re.search), and the
         monotonic time it was read; AssertionError after `timeout` seconds or at the end of the stream."""
-        regex = re.compile(pattern)
-        deadline = time.monotonic() + timeout
-        lines = self.queues[stream]
-        while True:
-            if self._eof[stream]:
-                raise AssertionError(
-                    f"{self.name}: {stream} ended (status {self.proc.poll()}) before /{pattern}/; {self.tail()}"
-                )
-            try:
-                when, line = lines.get(timeout=max(deadline - time.monotonic(), 0.0))
-            except queue.Empty:
-                raise AssertionError(
-                    f"{self.name}: no /{pattern}/ on {stream} within {timeout} s; {self.tail()}"
-                ) from None
-            if line is None:
-                self._eof[stream] = True
-                continue
-            self.seen[stream].append(line)
-            match = regex.search(line)
-            if match:
-                return when, match
+        try:
+            return self.proc.expect(pattern, _STREAMS[stream], timeout)
+        except procs.ProcessError as error:
+            raise AssertionError(f"{self.name}: {error}") from None
 
     def drain(self, stream: str) -> list[str]:
-        """Every line read so far plus those waiting in the queue (does not block)."""
-        lines = self.queues[stream]
-        while True:
-            try:
-                _, line = lines.get_nowait()
-            except queue.Empty:
-                break
-            if line is None:
-                self._eof[stream] = True
-                continue
-            self.seen[stream].append(line)
-        return self.seen[stream]
+        """Every line read so far (does not block)."""
+        return list(self.proc.streams[_STREAMS[stream]].lines)
 
     def wait(self, timeout: float) -> int:
         return self.proc.wait(timeout=timeout)
 
     def rest(self, stream: str, timeout: float = 10.0) -> list[str]:
         """Every line of `stream` up to its end (after the process exited)."""
-        deadline = time.monotonic() + timeout
-        while not self._eof[stream]:
-            try:
-                _, line = self.queues[stream].get(timeout=max(deadline - time.monotonic(), 0.0))
-            except queue.Empty:
-                break
-            if line is None:
-                self._eof[stream] = True
-            else:
-                self.seen[stream].append(line)
-        return self.seen[stream]
+        return self.proc.rest(_STREAMS[stream], timeout)
 
     def tail(self, n: int = 15) -> str:
         out = self.drain("stdout")[-n:]

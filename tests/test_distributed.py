@@ -21,8 +21,6 @@ import re
 import select
 import signal
 import subprocess
-import sys
-import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -31,6 +29,7 @@ from pathlib import Path
 import pytest
 
 from agents import controller
+from tools import procs
 from tools.inprocess import simulate
 from tools.zenoh_args import free_port
 from world import scenario as scenarios
@@ -46,88 +45,31 @@ RUN_TIMEOUT = 120.0
 # --- processes ------------------------------------------------------------------------------------------------
 
 
-class _Lines:
-    """The lines of one output stream as they come (read by a thread), and a cursor for `Proc.expect`."""
-
-    def __init__(self) -> None:
-        self.lines: list[str] = []
-        self.ended = False
-        self.cursor = 0
-        self.changed = threading.Condition()
-
-    def pump(self, stream) -> None:
-        with stream:
-            for line in stream:
-                with self.changed:
-                    self.lines.append(line.rstrip("\n"))
-                    self.changed.notify_all()
-        with self.changed:
-            self.ended = True
-            self.changed.notify_all()
-
-
-class Proc(subprocess.Popen):
-    """`python -m tools.cli *argv` in its own process group, stdout and stderr each read line by line in a thread
-    (`expect`), tagged in its environment as a process of the current test."""
+class Proc(procs.Child):
+    """`python -m tools.cli *argv` supervised by tools/procs.py (its own process group, stdout and stderr each read
+    line by line), tagged in its environment as a process of the current test."""
 
     def __init__(self, argv: list[str], tag: str) -> None:
-        env = {key: value for key, value in os.environ.items() if not key.startswith("FALLIN_")}
-        env.update({TAG_VARIABLE: tag, "PYTHONUNBUFFERED": "1"})
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO_ROOT), env.get("PYTHONPATH")]))
-        super().__init__(
-            [sys.executable, "-m", "tools.cli", *argv],
-            cwd=REPO_ROOT,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            start_new_session=True,
-        )
-        self._streams = {"out": _Lines(), "err": _Lines()}
-        self.out, self.err = self._streams["out"].lines, self._streams["err"].lines
-        self._pumps = [
-            threading.Thread(target=self._streams[name].pump, args=(stream,), daemon=True)
-            for name, stream in (("out", self.stdout), ("err", self.stderr))
-        ]
-        for pump in self._pumps:
-            pump.start()
+        pythonpath = os.pathsep.join(filter(None, [str(REPO_ROOT), os.environ.get("PYTHONPATH")]))
+        env = procs.child_environment(drop_prefix="FALLIN_", PYTHONPATH=pythonpath, **{TAG_VARIABLE: tag})
+        super().__init__(["-m", "tools.cli", *argv], stderr="pipe", cwd=REPO_ROOT, env=env)
 
     def expect(self, pattern: str, stream: str = "err", timeout: float = TIMEOUT, anywhere: bool = False) -> re.Match:
         """The first line of `stream` ("out" or "err") after the one the last `expect` matched (with `anywhere`:
         since the start) that matches the regex `pattern`; fails after `timeout` s or if the stream ends first."""
-        lines = self._streams[stream]
-        deadline = time.monotonic() + timeout
-        index = 0 if anywhere else lines.cursor
-        with lines.changed:
-            while True:
-                while index < len(lines.lines):
-                    if match := re.search(pattern, lines.lines[index]):
-                        if not anywhere:
-                            lines.cursor = index + 1
-                        return match
-                    index += 1
-                if lines.ended:
-                    raise AssertionError(
-                        f"{self.args[3:]} ended (status {self.poll()}) before {pattern!r} on "
-                        f"{stream}; stderr: {self.err[-20:]}"
-                    )
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise AssertionError(
-                        f"no line matching {pattern!r} on {stream} of {self.args[3:]} in "
-                        f"{timeout} s; stderr: {self.err[-20:]}"
-                    )
-                lines.changed.wait(remaining)
+        try:
+            return super().expect(pattern, stream, timeout, anywhere)[1]
+        except procs.ProcessError as error:
+            raise AssertionError(str(error)) from None
 
-    def finish(self, timeout: float = RUN_TIMEOUT) -> int:
+    def finish(self, timeout: float = RUN_TIMEOUT) -> int:  # type: ignore[override]
         """Wait for the exit status (and for both streams to be read to the end)."""
         try:
             status = self.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             raise AssertionError(f"{self.args[3:]} still running after {timeout} s; stderr: {self.err[-20:]}") from None
-        for pump in self._pumps:
-            pump.join(TIMEOUT)
+        self.rest("out", TIMEOUT)
+        self.rest("err", TIMEOUT)
         return status
 
     def summary(self) -> dict:
@@ -137,21 +79,17 @@ class Proc(subprocess.Popen):
         return json.loads(documents[-1])
 
     def signal(self, sig: int) -> None:
+        """`sig` to this process alone (not its group)."""
         with contextlib.suppress(ProcessLookupError):
             os.kill(self.pid, sig)
 
 
 def stop(proc: Proc, sig: int = signal.SIGINT, timeout: float = TIMEOUT) -> int:
     """Send `sig` to `proc` if it is still running and wait for it; SIGKILL its group if it lingers."""
-    if proc.poll() is None:
-        proc.signal(sig)
-    try:
-        return proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=timeout)
-        raise AssertionError(f"{proc.args[3:]} ignored signal {sig} for {timeout} s: killed") from None
+    status, killed = procs.Child.stop(proc, timeout, sig)
+    if killed:
+        raise AssertionError(f"{proc.args[3:]} ignored signal {sig} for {timeout} s: killed")
+    return status
 
 
 def tagged_processes(tag: str) -> list[tuple[int, str]]:

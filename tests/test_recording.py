@@ -11,7 +11,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import queue
 import signal
 import subprocess
 import sys
@@ -44,29 +43,11 @@ class Merged(Child):
     prints its ready line on stderr)."""
 
     def __init__(self, argv: list[str]) -> None:
-        subprocess.Popen.__init__(
-            self,
-            [sys.executable, *argv],
-            cwd=REPO_ROOT,
-            env=zenoh_helpers._child_env(),
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            start_new_session=True,
-        )
-        self.lines: queue.Queue[str | None] = queue.Queue()
-        self.output: list[str] = []
-        threading.Thread(target=zenoh_helpers._pump, args=(self.stdout, self.lines), daemon=True).start()
+        super().__init__(argv, stderr="merge")
 
-    def rest(self, timeout: float = TIMEOUT) -> list[str]:
+    def rest(self, timeout: float = TIMEOUT) -> list[str]:  # type: ignore[override]
         """Every line up to EOF (the process must be ending)."""
-        while True:
-            line = self.lines.get(timeout=timeout)
-            if line is None:
-                self.lines.put(None)
-                return self.output
-            self.output.append(line)
+        return super().rest("out", timeout)
 
 
 def endpoint(port: int) -> str:

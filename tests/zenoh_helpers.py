@@ -14,16 +14,13 @@ print result lines, and exits 0 on SIGINT/SIGTERM.
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import json
 import os
-import queue
+import re
 import signal
-import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import zenoh
@@ -32,6 +29,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:  # when run as a script from tests/
     sys.path.insert(0, str(REPO_ROOT))
 
+from tools import procs  # noqa: E402
 from tools.zenoh_args import free_port  # noqa: E402
 
 __all__ = [
@@ -53,36 +51,21 @@ READY_TIMEOUT = 15.0
 def _child_env() -> dict[str, str]:
     """The test's environment minus FALLIN_* (a developer's settings must not leak into tests), with the repo
     importable."""
-    env = {key: value for key, value in os.environ.items() if not key.startswith("FALLIN_")}
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO_ROOT), env.get("PYTHONPATH")]))
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+    return procs.child_environment(
+        drop_prefix="FALLIN_", PYTHONPATH=os.pathsep.join(filter(None, [str(REPO_ROOT), os.environ.get("PYTHONPATH")]))
+    )
 
 
-def _pump(stream, lines: queue.Queue) -> None:
-    with stream:
-        for line in stream:
-            lines.put(line.rstrip("\n"))
-    lines.put(None)  # EOF
+class Child(procs.Child):
+    """`sys.executable *argv` supervised by tools/procs.py: in its own process group, stdin closed, stdout read
+    line by line (see `expect_line`), stderr inherited (pytest shows it on failure) or merged into stdout."""
 
+    def __init__(self, argv: list[str], stderr: str | None = None) -> None:
+        super().__init__(argv, cwd=REPO_ROOT, env=_child_env(), stderr=stderr)
 
-class Child(subprocess.Popen):
-    """`sys.executable *argv` in its own process group (start_new_session), stdin closed, stdout read line by
-    line in a thread (see `expect_line`), stderr inherited (pytest shows it on failure)."""
-
-    def __init__(self, argv: list[str]) -> None:
-        super().__init__(
-            [sys.executable, *argv],
-            cwd=REPO_ROOT,
-            env=_child_env(),
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            text=True,
-            start_new_session=True,
-        )
-        self.lines: queue.Queue[str | None] = queue.Queue()
-        self.output: list[str] = []  # every line `expect_line` has read, for failure messages
-        threading.Thread(target=_pump, args=(self.stdout, self.lines), daemon=True).start()
+    @property
+    def output(self) -> list[str]:
+        return self.out
 
 
 def spawn(argv: list[str]) -> Child:
@@ -93,18 +76,10 @@ def spawn(argv: list[str]) -> Child:
 def expect_line(proc: Child, prefix: str, timeout: float = READY_TIMEOUT) -> str:
     """The next stdout line of `proc` starting with `prefix` (earlier lines are skipped); fails the test after
     `timeout` seconds or if the process ends first."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            line = proc.lines.get(timeout=max(deadline - time.monotonic(), 0.0))
-        except queue.Empty:
-            raise AssertionError(f"no {prefix!r} line from {proc.args} within {timeout} s; got {proc.output}") from None
-        if line is None:
-            proc.lines.put(None)  # keep EOF visible to later calls
-            raise AssertionError(f"{proc.args} ended (status {proc.wait()}) before {prefix!r}; got {proc.output}")
-        proc.output.append(line)
-        if line.startswith(prefix):
-            return line
+    try:
+        return proc.expect("^" + re.escape(prefix), "out", timeout)[1].string
+    except procs.ProcessError as error:
+        raise AssertionError(str(error)) from None
 
 
 def start_router(port: int, timeout: float = READY_TIMEOUT) -> Child:
@@ -129,42 +104,21 @@ def start_role(role: str, port: int, *extra: str, timeout: float = READY_TIMEOUT
     return proc
 
 
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # a process we may not signal holds the pgid: something is still there
-        return True
-    return True
-
-
-def stop(proc: subprocess.Popen, timeout: float = 10.0, sig: int = signal.SIGINT) -> int:
+def stop(proc: procs.Child, timeout: float = 10.0, sig: int = signal.SIGINT) -> int:
     """Send `sig` to `proc`'s process group, wait for it, SIGKILL the group if it does not end in `timeout`;
     assert that nothing of the group is left. Returns the exit status (negative: killed by that signal)."""
-    pgid = proc.pid  # start_new_session: the child leads its own group
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(pgid, sig)
-    try:
-        status = proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(pgid, signal.SIGKILL)
-        proc.wait(timeout=timeout)
-        raise AssertionError(f"{proc.args} ignored signal {sig} for {timeout} s; killed") from None
-    if _group_alive(pgid):
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(pgid, signal.SIGKILL)
-        raise AssertionError(f"process group {pgid} of {proc.args} outlived its leader")
+    status, killed = proc.stop(timeout, sig)
+    if killed:
+        raise AssertionError(f"{proc.args} ignored signal {sig} for {timeout} s; killed")
+    if proc.own_group and proc.group_alive():
+        proc.kill_group()
+        raise AssertionError(f"process group {proc.pid} of {proc.args} outlived its leader")
     return status
 
 
-def kill(proc: subprocess.Popen) -> None:
+def kill(proc: procs.Child) -> None:
     """SIGKILL `proc`'s process group (a crash: no cleanup at all) and reap it."""
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=10)
+    proc.kill_group()
 
 
 def client_config(port: int) -> zenoh.Config:

@@ -72,18 +72,20 @@ class Lines:
             self.changed.notify_all()
 
     def wait_for(
-        self, pattern: re.Pattern[str], timeout: float, stop: threading.Event | None = None
+        self, pattern: re.Pattern[str], timeout: float, stop: threading.Event | None = None, anywhere: bool = False
     ) -> tuple[int | None, str]:
-        """The index of the first line after the cursor that matches (the cursor moves past it), or None and
-        why not: "ended", "timeout" or "stopped"."""
+        """The index of the first line after the cursor that matches (the cursor moves past it; `anywhere`: the
+        first since the start, the cursor left alone), or None and why not: "ended", "timeout" or "stopped"."""
         deadline = time.monotonic() + timeout
+        index = 0 if anywhere else self.cursor
         with self.changed:
             while True:
-                while self.cursor < len(self.lines):
-                    index = self.cursor
-                    self.cursor += 1
-                    if pattern.search(self.lines[index]):
-                        return index, ""
+                while index < len(self.lines):
+                    index += 1
+                    if not anywhere:
+                        self.cursor = index
+                    if pattern.search(self.lines[index - 1]):
+                        return index - 1, ""
                 if self.ended:
                     return None, "ended"
                 if stop is not None and stop.is_set():
@@ -166,13 +168,13 @@ class Child(subprocess.Popen):
         return None if index is None else regex.search(lines.lines[index])
 
     def expect(
-        self, pattern: str | re.Pattern[str], stream: str = "out", timeout: float = 20.0
+        self, pattern: str | re.Pattern[str], stream: str = "out", timeout: float = 20.0, anywhere: bool = False
     ) -> tuple[float, re.Match[str]]:
-        """The next line of `stream` matching `pattern`, and the monotonic time it was read; ProcessError if the
-        stream ends or `timeout` passes first."""
+        """The next line of `stream` matching `pattern` (`anywhere`: the first since the start), and the monotonic
+        time it was read; ProcessError if the stream ends or `timeout` passes first."""
         regex = re.compile(pattern) if isinstance(pattern, str) else pattern
         lines = self.streams[stream]
-        index, why = lines.wait_for(regex, timeout)
+        index, why = lines.wait_for(regex, timeout, anywhere=anywhere)
         if index is None:
             what = "ended" if why == "ended" else f"said nothing matching in {timeout:g} s"
             raise ProcessError(f"{self.args[1:]} {what} before /{regex.pattern}/ on std{stream}: {self.describe()}")
