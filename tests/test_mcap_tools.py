@@ -31,8 +31,9 @@ from zenoh_helpers import client_config, stop
 from agents import wire
 from agents.wire import ClaimReply, Command, Event, Keys, Observation, RobotTruth, Status, WorldState
 from tools import cli
-from tools.mcap import reader as recording
-from tools.mcap.reader import Recorder, Recording
+from tools.mcap import reader, writer
+from tools.mcap.reader import Recording
+from tools.mcap.writer import Recorder
 
 ORIGINAL_GAPS_MS = [0, 5, 30, 80, 12, 50, 0, 3, 120, 20, 60, 7, 40, 90, 15, 25, 0, 70, 10, 35]
 """Gaps between the messages of the synthetic source recording (ms), irregular on purpose; ~0.7 s in all."""
@@ -80,7 +81,7 @@ def test_sim_record_reads_in_info(ideal_file):
     keys, ticks = Keys("sim"), report["ticks"]
     for robot in range(1, 5):
         assert counts[keys.obs(robot)] == counts[keys.cmd(robot)] == counts[keys.status(robot)] == ticks
-    assert counts[keys.world_state] == counts[recording.scene_topic("sim")] == ticks + 1  # + the initial state
+    assert counts[keys.world_state] == counts[writer.scene_topic("sim")] == ticks + 1  # + the initial state
     assert counts[keys.world_events] == 2  # started, finished
     assert math_close(info["duration"], report["sim_time"])
     _, channels, schemas, _ = read_by_topic(path)
@@ -128,7 +129,7 @@ def test_analyze_recomputes_convergence_without_a_finished_event(ideal_file, tmp
     meta = source.overview().metadata
     with Recorder(stripped, "sim", meta, scene=False) as rec:
         for channel, message in source.messages():
-            if channel.topic != Keys("sim").world_events and channel.topic != recording.scene_topic("sim"):
+            if channel.topic != Keys("sim").world_events and channel.topic != writer.scene_topic("sim"):
                 rec.write(channel.topic, message.data, message.log_time, message.publish_time)
     done = fallin("analyze", str(stripped), "--json")
     assert done.returncode == 0, done.stderr
@@ -177,7 +178,7 @@ BAD_FILES = {
     "empty": (lambda p: p.write_bytes(b""), "empty file"),
     "not-mcap": (lambda p: p.write_text("id,x\n1,2.0\n"), "not an MCAP file"),
     "short": (lambda p: p.write_bytes(b"\x89MC"), "MCAP"),
-    "truncated-header": (lambda p: p.write_bytes(recording.MAGIC + b"\x01\x20\x00"), "truncated"),
+    "truncated-header": (lambda p: p.write_bytes(writer.MAGIC + b"\x01\x20\x00"), "truncated"),
     "foreign-channels": (_foreign, "no fallin channels"),
     "mcap-without-fallin": (_empty_mcap, "no fallin channels"),
 }
@@ -197,12 +198,12 @@ def test_bad_files_exit_2_with_one_line(tmp_path, capsys, kind, command):
 
 def test_unreadable_file_exits_2(tmp_path, capsys, monkeypatch):
     path = tmp_path / "locked.mcap"
-    path.write_bytes(recording.MAGIC + b"\0" * 64)
+    path.write_bytes(writer.MAGIC + b"\0" * 64)
 
     def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied", str(path))
 
-    monkeypatch.setattr(recording, "open", refuse, raising=False)
+    monkeypatch.setattr(reader, "open", refuse, raising=False)
     for command in ("info", "analyze"):
         assert cli.main([command, str(path)]) == 2
         err = capsys.readouterr().err
@@ -234,7 +235,7 @@ def make_source(path: Path, run: str = "orig") -> list[tuple[str, bytes, int]]:
     ]
     out = []
     now = 1_700_000_000_000_000_000
-    meta = recording.run_metadata(run, "wall", argv=["make_source"])
+    meta = writer.run_metadata(run, "wall", argv=["make_source"])
     with Recorder(path, run, meta, overwrite=True) as rec:
         rec.write_alive(keys.alive_world, "put", now)
         for i, gap in enumerate(itertools.islice(itertools.cycle(ORIGINAL_GAPS_MS), 40)):

@@ -29,8 +29,11 @@ from agents.wire import Keys, WorldState
 from tools import cli
 from tools.bench import record as bench_record
 from tools.commands import record as record_cmd
-from tools.mcap import reader as recording
-from tools.mcap.reader import Recorder, Recording, foxglove_scene_schema, scene_update
+from tools.mcap import foxglove, reader, writer
+from tools.mcap.foxglove import foxglove_scene_schema, scene_update
+from tools.mcap.reader import Recording
+from tools.mcap.writer import Recorder
+from world import scenario as scenarios
 
 TIMEOUT = 30.0
 
@@ -171,19 +174,19 @@ def test_recorder_writes_every_message_byte_for_byte(router_port, tmp_path):
     assert all(a.log_time <= b.log_time for a, b in itertools.pairwise(per_channel) if a.channel_id == b.channel_id)
 
     # the derived Foxglove scene, one per world state, with Foxglove's own schema
-    scenes = by_topic[recording.scene_topic(run)]
+    scenes = by_topic[writer.scene_topic(run)]
     assert len(scenes) == len(expected[keys.world_state])
-    scene_channel = next(c for c in summary.channels.values() if c.topic == recording.scene_topic(run))
+    scene_channel = next(c for c in summary.channels.values() if c.topic == writer.scene_topic(run))
     scene_schema = summary.schemas[scene_channel.schema_id]
     assert (scene_schema.name, scene_schema.encoding) == ("foxglove.SceneUpdate", "jsonschema")
     assert scene_schema.data == foxglove_scene_schema()
     first = json.loads(scenes[0].data)
     assert [e["id"] for e in first["entities"]] == [f"robot/{i}" for i in range(1, robots + 1)]
-    assert first["entities"][0]["cubes"][0]["size"] == {"x": 0.44, "y": 0.38, "z": recording.ROBOT_BOX[2]}
+    assert first["entities"][0]["cubes"][0]["size"] == {"x": 0.44, "y": 0.38, "z": foxglove.BOX_HEIGHT}
     assert first["entities"][0]["texts"][0]["text"] == "1" and first["entities"][0]["frame_id"] == "world"
 
     # the publisher's liveliness token
-    alive = [json.loads(m.data) for m in by_topic[recording.alive_topic(run)]]
+    alive = [json.loads(m.data) for m in by_topic[writer.alive_topic(run)]]
     assert {"key": keys.alive_world, "kind": "put"} in alive
 
     meta = merged_metadata(metadata)
@@ -231,7 +234,7 @@ def test_signal_finalizes_the_file(router_port, tmp_path, sig):
         if key in expected:  # what arrived before the signal, in order
             assert [m.data for m in got] == expected[key][: len(got)]
     assert merged_metadata(metadata)["ended"] == "stopped"
-    alive = [json.loads(m.data) for m in by_topic[recording.alive_topic(run)]]
+    alive = [json.loads(m.data) for m in by_topic[writer.alive_topic(run)]]
     assert alive[0] == {"key": Keys(run).alive_robot(7), "kind": "put"}  # from the liveliness history
     assert any(line.startswith("recorded ") for line in lines)
     info = fallin("info", str(out))
@@ -379,7 +382,7 @@ def _small_recording(path: Path, flush_interval: float = 0.5) -> list[tuple[str,
     """A file of 40 ticks of 2-robot traffic plus a key that is no wire channel; returns what went in."""
     run = "unit"
     written = []
-    meta = recording.run_metadata(run, "sim", scenario="paper-a", seed=7, argv=["test"])
+    meta = writer.run_metadata(run, "sim", scenario="paper-a", seed=7, argv=["test"])
     with Recorder(path, run, meta, overwrite=True, flush_interval=flush_interval) as rec:
         tmpl = bench_record.templates(run, 2)
         for tick in range(40):
@@ -392,6 +395,20 @@ def _small_recording(path: Path, flush_interval: float = 0.5) -> list[tuple[str,
     return written
 
 
+@pytest.mark.parametrize("toml", ["", "[body]\nlength = 1.25\nwidth = 0.5\n"], ids=["default", "custom"])
+def test_the_scene_draws_the_scenarios_body(tmp_path, toml):
+    """`fallin sim --record` of a scenario with its own [body]: the Foxglove boxes have that footprint."""
+    scenario_file = tmp_path / "s.toml"
+    scenario_file.write_text('name = "s"\n[random]\ncount = 2\nspacing = 1.0\n' + toml)
+    out = tmp_path / "s.mcap"
+    assert cli.main(["sim", "--scenario", str(scenario_file), "--max-time", "0.2", "--record", str(out)]) in (0, 1)
+    body = scenarios.load(str(scenario_file)).profile.body
+    scene = next(m for c, m in Recording(out).messages() if c.topic == writer.scene_topic("sim"))
+    sizes = {(cube["size"]["x"], cube["size"]["y"]) for e in json.loads(scene.data)["entities"] for cube in e["cubes"]}
+    assert sizes == {(body.length, body.width)}
+    assert (body.length == 1.25) == bool(toml)
+
+
 def test_recorder_layout_in_process(tmp_path):
     out = tmp_path / "unit.mcap"
     written = _small_recording(out)
@@ -402,7 +419,7 @@ def test_recorder_layout_in_process(tmp_path):
     assert notes.schema_id == 0  # no wire channel: recorded as it came, without a schema
     assert json.loads(by_topic["fallin/unit/alive"][0].data) == {"key": "fallin/unit/alive/robot/1", "kind": "delete"}
     alive_schema = next(s for s in schemas.values() if s.name == "fallin.alive")
-    assert json.loads(alive_schema.data) == recording.ALIVE_SCHEMA
+    assert json.loads(alive_schema.data) == writer.ALIVE_SCHEMA
     assert merged_metadata(metadata)["seed"] == "7"
     assert all(m.publish_time == m.log_time for ms in by_topic.values() for m in ms)  # none given: the log time
     with pytest.raises(FileExistsError):
@@ -423,12 +440,12 @@ def test_every_truncation_reads_as_a_prefix(tmp_path):
             readable = Recording(cut)
             got = [(c.topic, m.data) for c, m in readable.messages()]
             overview = readable.overview()
-        except recording.RecordingError as exc:  # nothing of a fallin recording left: said in one line
+        except reader.RecordingError as exc:  # nothing of a fallin recording left: said in one line
             assert "\n" not in str(exc)
             continue
         assert got == everything[: len(got)], size
         assert not readable.finalized and readable.incomplete
-        assert recording.status_line(overview) == f"incomplete (not finalized): {len(got)} messages readable"
+        assert reader.status_line(overview) == f"incomplete (not finalized): {len(got)} messages readable"
 
 
 def test_foreign_mcap_is_no_fallin_recording(tmp_path):
@@ -440,7 +457,7 @@ def test_foreign_mcap_is_no_fallin_recording(tmp_path):
         channel = writer.register_channel("/camera", "json", schema)
         writer.add_message(channel, log_time=1, data=b"{}", publish_time=1)
         writer.finish()
-    with pytest.raises(recording.RecordingError, match="no fallin channels"):
+    with pytest.raises(reader.RecordingError, match="no fallin channels"):
         Recording(out).overview()
 
 

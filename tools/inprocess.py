@@ -17,9 +17,16 @@ from world.scenario import Scenario
 TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, controller.Memory], WorldState], None]
 
 
-def simulate(scenario: Scenario, observers: tuple[TickObserver, ...] = ()) -> dict:
-    """Run `scenario` to convergence or its max time and return the summary."""
+def simulate(
+    scenario: Scenario,
+    observers: tuple[TickObserver, ...] = (),
+    on_start: tuple[Callable[[WorldState], None], ...] = (),
+) -> dict:
+    """Run `scenario` to convergence or its max time and return the summary. `on_start` get the initial world
+    state, each observer every tick."""
     loop = TickLoop(scenario)
+    for hook in on_start:
+        hook(loop.initial)
     params = scenario.profile.controller
     memories = {spec.id: controller.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
     while loop.running:

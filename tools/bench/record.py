@@ -41,7 +41,8 @@ import zenoh
 from agents import wire
 from agents.wire import Command, Event, Fiducial, Keys, LaserScan, Observation, RobotTruth, Status, WorldState
 from tools.bench.pingpong import _wait_matching
-from tools.mcap.reader import Recording, alive_topic, scene_topic
+from tools.mcap.reader import Recording
+from tools.mcap.writer import alive_topic, scene_topic
 from tools.procs import Child
 from tools.zenoh_args import (
     ZenohConfigError,

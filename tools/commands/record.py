@@ -28,7 +28,7 @@ import zenoh
 
 from agents import wire
 from agents.wire import Event, Keys, WireError
-from tools.mcap.reader import WALL_CLOCK, Recorder, run_metadata
+from tools.mcap.writer import WALL_CLOCK, Recorder, run_metadata
 from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
 
 DEFAULT_QUEUE = 20000

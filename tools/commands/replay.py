@@ -35,7 +35,8 @@ from dataclasses import dataclass
 import zenoh
 
 from agents.wire import ROOT, RUN_PATTERN, WireError, check_run
-from tools.mcap.reader import Recording, RecordingError, alive_topic, scene_topic
+from tools.mcap.reader import Recording, RecordingError
+from tools.mcap.writer import alive_topic, scene_topic
 from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
 
 REPLAY_SUFFIX = "-replay"

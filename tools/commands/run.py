@@ -26,6 +26,7 @@ import threading
 import time
 
 from agents.wire import WireError, check_run
+from tools.mcap.foxglove import BODY_METADATA, body_metadata
 from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
 from tools.procs import Child, child_environment
 from tools.zenoh_args import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG, free_port, stop_on_signals
@@ -107,7 +108,8 @@ class Orchestra:
         to stderr: stdout carries only the world's summary. It ends by itself on the world's "finished" event."""
         sc = self.scenario
         argv = ["record", self.args.record, "--run", self.name, "--connect", self.endpoint]
-        for key, value in (("scenario", sc.name), ("profile", sc.profile.name), ("seed", sc.seed)):
+        known = (("scenario", sc.name), ("profile", sc.profile.name), ("seed", sc.seed))
+        for key, value in (*known, (BODY_METADATA, body_metadata(sc.profile.body))):
             argv += ["--metadata", f"{key}={value}"]
         self.recorder = self._spawn(argv, stdout=sys.stderr.fileno(), stderr="pipe", echo_err=sys.stderr)
         if self.recorder.ready("err", ROUTER_READY_TIMEOUT, self.stop) and self.recorder.poll() is None:

@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     recording = None
     if getattr(args, "record", None):
-        from tools.mcap.reader import SimRecording  # only a recording sim needs mcap
+        from tools.mcap.sim import SimRecording  # only a recording sim needs mcap
 
         try:
             recording = SimRecording(args.record, args.run, scenario)
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
     report = None
     try:
-        report = simulate(scenario, (recording.observe,) if recording else ())
+        report = simulate(scenario, (recording.observe,), (recording.start,)) if recording else simulate(scenario)
     finally:
         if recording is not None:
             recording.finish(report)

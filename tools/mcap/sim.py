@@ -1,0 +1,84 @@
+"""`fallin sim --record`: the in-process run written as `fallin record` would write the same run over zenoh."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from typing import Any
+
+from agents import wire
+from agents.controller import status
+from agents.wire import Keys, WireError, WorldState
+from tools.mcap.foxglove import BODY_METADATA, body_metadata
+from tools.mcap.writer import SIM_CLOCK, Recorder, run_metadata
+
+
+def sim_time_ns(t: float) -> int:
+    """A simulated time (s) as a log time (ns since the start of the run)."""
+    return max(round(t * 1e9), 0)
+
+
+class SimRecording:
+    """Records `tools.inprocess.simulate` into `path`, as `fallin record` would record the same run over zenoh:
+    pass `start` as simulate's `on_start` and `observe` among its observers, then `finish(report)`. Every
+    message is `wire.encode`d on the keys of run `run`; the clock is simulated time. It writes a "started" event
+    and the initial world state first, each tick's observations, commands and statuses (log time = the
+    observations' time) and the world state after the tick, and a "finished" event carrying the summary at the
+    end. It only reads what it is given; the metadata carries the scenario's body for the Foxglove scene."""
+
+    def __init__(self, path: str | os.PathLike[str], run: str, scenario: Any, *, argv: list[str] | None = None) -> None:
+        self.keys = Keys(run)
+        metadata = run_metadata(
+            run,
+            SIM_CLOCK,
+            scenario=scenario.name,
+            seed=scenario.seed,
+            profile=scenario.profile.name,
+            argv=argv,
+            extra={
+                "robots": str(scenario.n),
+                "tick": repr(scenario.profile.world.tick),
+                "params": json.dumps(wire.params_to_dict(scenario.profile.controller), separators=(",", ":")),
+                BODY_METADATA: body_metadata(scenario.profile.body),
+            },
+        )
+        self.recorder = Recorder(path, run, metadata, overwrite=True)
+        self._detail = {"scenario": scenario.name, "profile": scenario.profile.name, "seed": scenario.seed}
+        self._last = 0
+
+    def start(self, initial: WorldState) -> None:
+        """The "started" event and the initial world state (the one simulate's own world starts from)."""
+        started = wire.Event("started", tick=initial.tick, t=initial.t, detail=self._detail)
+        self._last = sim_time_ns(initial.t)
+        self.recorder.write(self.keys.world_events, wire.encode(started), self._last)
+        self.recorder.write(self.keys.world_state, wire.encode(initial), self._last)
+
+    def observe(self, observations, commands, memories, state) -> None:
+        keys, write = self.keys, self.recorder.write
+        for robot_id in sorted(observations):
+            obs = observations[robot_id]
+            write(keys.obs(robot_id), wire.encode(obs), sim_time_ns(obs.t))
+        for robot_id in sorted(commands):
+            when = sim_time_ns(observations[robot_id].t) if robot_id in observations else self._last
+            write(keys.cmd(robot_id), wire.encode(commands[robot_id]), when)
+        for robot_id in sorted(observations):
+            if robot_id in memories:
+                obs = observations[robot_id]
+                write(keys.status(robot_id), wire.encode(status(memories[robot_id], obs.tick)), sim_time_ns(obs.t))
+        self._last = sim_time_ns(state.t)
+        write(keys.world_state, wire.encode(state), self._last)
+
+    def finish(self, report: Mapping[str, Any] | None) -> None:
+        """Write the "finished" event (its detail the summary) and finalize the file."""
+        try:
+            if report is not None:
+                detail = wire.json_safe(dict(report))
+                try:
+                    tick, t = int(detail.get("ticks", 0)), float(detail["sim_time"])
+                    payload = wire.encode(wire.Event("finished", tick=tick, t=t, detail=detail))
+                except (WireError, KeyError, TypeError, ValueError):  # a summary the wire cannot carry: say so
+                    payload = wire.encode(wire.Event("finished", tick=0, t=self._last / 1e9, detail={}))
+                self.recorder.write(self.keys.world_events, payload, self._last)
+        finally:
+            self.recorder.close()
