@@ -28,10 +28,10 @@ from agents import wire
 from agents.wire import Keys, WorldState
 from tools import cli
 from tools.bench import record as bench_record
-from tools.commands import record as record_cmd
 from tools.mcap import foxglove, reader, writer
 from tools.mcap.foxglove import foxglove_scene_schema, scene_update
 from tools.mcap.reader import Recording
+from tools.mcap.recorder import LiveRecorder
 from tools.mcap.writer import Recorder
 from world import scenario as scenarios
 
@@ -313,7 +313,7 @@ class _FakeSample:
 
 def test_a_full_queue_counts_what_it_drops():
     """The zenoh callback never blocks: once the writer's queue is full, samples are counted as missed."""
-    session = record_cmd._Session(recorder=None, keys=Keys("q"), capacity=2, stop=threading.Event())
+    session = LiveRecorder(recorder=None, keys=Keys("q"), capacity=2, stop=threading.Event())
     for i in range(5):
         session.on_sample(_FakeSample("fallin/q/world/state", b"%d" % i))
     assert session.missed == 3 and session.queue.qsize() == 2

@@ -1,7 +1,8 @@
 """The `fallin` command: one entry point, one module per subcommand.
 
-Each subcommand module has `add_arguments(parser)` and `run(args) -> int` (the exit status: 0 success,
-1 the run did not end sorted and converged, 2 bad input).
+Each subcommand module (tools/commands/) has `add_arguments(parser)` and `run(args) -> int` (the exit status:
+0 success, 1 the run did not end sorted and converged). Errors it raises become one line on stderr and exit
+status 2 (bad input) or 1 (a failure) here, and nowhere else (tools/errors.py).
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ import argparse
 import importlib
 import os
 import sys
+
+from tools.errors import exit_status
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -56,6 +59,7 @@ def build_parser(chosen: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; the one place where an error becomes a line on stderr and exit status 2 or 1."""
     argv = sys.argv[1:] if argv is None else argv
     chosen = next((arg for arg in argv if not arg.startswith("-")), None)
     args = build_parser(chosen).parse_args(argv)
@@ -67,6 +71,13 @@ def main(argv: list[str] | None = None) -> int:
         # The reader went away (`fallin ... | head`): stop quietly, as the Python docs advise.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    except Exception as error:
+        status = exit_status(error)
+        if status is None:
+            raise
+        sys.stderr.write(f"fallin {args.command}: {error}\n")
+        sys.stderr.flush()
+        return status
 
 
 if __name__ == "__main__":

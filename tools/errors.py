@@ -1,0 +1,29 @@
+"""The errors a command raises and tools/cli.py turns into one line on stderr and an exit status.
+
+A command raises `BadInput` (exit status 2) or `Failed` (1) with a message a user can act on; cli.py also maps
+the libraries' own errors (`exit_status`), so that no command writes that translation again.
+"""
+
+from __future__ import annotations
+
+
+class BadInput(Exception):
+    """Bad arguments, files or settings: exit status 2."""
+
+
+class Failed(Exception):
+    """The command could not do its work (zenoh did not open, a write failed, ...): exit status 1."""
+
+
+def exit_status(error: BaseException) -> int | None:
+    """2 for bad input, 1 for a failure, None for an error that is a bug (to be raised, with its traceback)."""
+    from agents.wire import WireError  # imported here: only a failing command pays for them
+    from tools.mcap.writer import RecordingError
+    from tools.zenoh_args import ZenohConfigError, ZenohOpenError
+    from world.scenario import ScenarioError
+
+    if isinstance(error, BadInput | WireError | ScenarioError | ZenohConfigError | RecordingError):
+        return 2
+    if isinstance(error, Failed | ZenohOpenError):
+        return 1
+    return None
