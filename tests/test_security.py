@@ -36,7 +36,7 @@ from netns import NsProcess, stop_all
 from zenoh_helpers import expect_line, free_port, spawn, stop
 
 from agents.wire import Command, Keys, encode
-from tools.commands import acl
+from tools import acl
 
 REPO = Path(__file__).resolve().parent.parent
 RUN = f"sec-{os.getpid()}"

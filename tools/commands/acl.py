@@ -54,194 +54,11 @@ Exit status: 0 written, 2 bad arguments, an unreadable --users file, or DIR hold
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import secrets
-import sys
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from agents.wire import MAX_ROBOTS, WireError, check_run
-
-ROBOT_USERS = ("per-id", "shared", "both")
-DICTIONARY = "credentials.txt"
-ROUTER_FILE = "router.json5"
-
-INGRESS, EGRESS = "ingress", "egress"
-
-
-@dataclass(frozen=True)
-class Grant:
-    """`messages` allowed in `flow` on `key_exprs` (relative to fallin/<run>/)."""
-
-    flow: str
-    messages: tuple[str, ...]
-    key_exprs: tuple[str, ...]
-
-
-def _robot_grants(rid: str) -> list[Grant]:
-    """The rights of a robot on the keys of robot `rid` ("3", or "*" for a shared robot user)."""
-    return [
-        Grant(INGRESS, ("put",), (f"robot/{rid}/cmd", f"robot/{rid}/status")),
-        Grant(INGRESS, ("declare_subscriber",), (f"robot/{rid}/obs", "world/events")),
-        Grant(INGRESS, ("query",), ("world/claim",)),
-        Grant(INGRESS, ("liveliness_token",), (f"alive/robot/{rid}",)),
-        Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), ("alive/world",)),
-        Grant(EGRESS, ("put",), (f"robot/{rid}/obs", "world/events")),
-        Grant(EGRESS, ("reply",), ("world/claim",)),
-        Grant(EGRESS, ("liveliness_token",), ("alive/world",)),
-        Grant(EGRESS, ("declare_subscriber", "declare_queryable"), ("**",)),
-    ]
-
-
-WORLD_GRANTS = [
-    Grant(INGRESS, ("put",), ("robot/*/obs", "world/state", "world/events")),
-    Grant(INGRESS, ("declare_subscriber",), ("robot/*/cmd",)),
-    Grant(INGRESS, ("declare_queryable", "reply"), ("world/claim",)),
-    Grant(INGRESS, ("liveliness_token",), ("alive/world",)),
-    Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), ("alive/robot/*",)),
-    Grant(EGRESS, ("put",), ("robot/*/cmd",)),
-    Grant(EGRESS, ("query",), ("world/claim",)),
-    Grant(EGRESS, ("liveliness_token",), ("alive/robot/*",)),
-    Grant(EGRESS, ("declare_subscriber", "declare_queryable"), ("**",)),
-]
-
-RECORDER_GRANTS = [
-    Grant(INGRESS, ("declare_subscriber",), ("**",)),
-    Grant(INGRESS, ("declare_liveliness_subscriber", "liveliness_query"), ("alive/**",)),
-    Grant(EGRESS, ("put",), ("**",)),
-    Grant(EGRESS, ("liveliness_token",), ("alive/**",)),
-    Grant(EGRESS, ("declare_subscriber", "declare_queryable"), ("**",)),
-]
-
-
-@dataclass(frozen=True)
-class Role:
-    """One user: its name, the file of its client config, and its grants in run `run`."""
-
-    user: str
-    file: str
-    run: str
-    grants: tuple[Grant, ...]
-
-
-def roles(runs: Sequence[str], robots: int, robot_users: str = "per-id") -> list[Role]:
-    """The users of `runs` (each with robots 1..`robots`). With one run the users are `world`, `recorder`,
-    `robot-<i>` and/or `robot`; with several, `<role>@<run>`."""
-    if robot_users not in ROBOT_USERS:
-        raise ValueError(f"robot users must be one of {', '.join(ROBOT_USERS)}, got {robot_users!r}")
-    if not 1 <= robots <= MAX_ROBOTS:
-        raise ValueError(f"--robots must be in [1, {MAX_ROBOTS}], got {robots}")
-    if not runs:
-        raise ValueError("at least one run")
-    if len(set(runs)) != len(runs):
-        raise ValueError(f"a run is named twice: {', '.join(runs)}")
-    out = []
-    for run in runs:
-        check_run(run)
-        suffix = f"@{run}" if len(runs) > 1 else ""
-        out.append(Role(f"world{suffix}", f"world{suffix}.json5", run, tuple(WORLD_GRANTS)))
-        out.append(Role(f"recorder{suffix}", f"recorder{suffix}.json5", run, tuple(RECORDER_GRANTS)))
-        if robot_users in ("per-id", "both"):
-            for rid in range(1, robots + 1):
-                name = f"robot-{rid}{suffix}"
-                out.append(Role(name, f"{name}.json5", run, tuple(_robot_grants(str(rid)))))
-        if robot_users in ("shared", "both"):
-            out.append(Role(f"robot{suffix}", f"robot{suffix}.json5", run, tuple(_robot_grants("*"))))
-    return out
-
-
-def access_control(role_list: Iterable[Role]) -> dict[str, Any]:
-    """The router's `access_control` section: default deny, one subject and one policy per user."""
-    rules, subjects, policies = [], [], []
-    for role in role_list:
-        prefix = f"fallin/{role.run}"
-        rule_ids = []
-        for index, grant in enumerate(role.grants):
-            rule_id = f"{role.user}/{grant.flow}/{index}"
-            rule_ids.append(rule_id)
-            rules.append(
-                {
-                    "id": rule_id,
-                    "permission": "allow",
-                    "flows": [grant.flow],
-                    "messages": list(grant.messages),
-                    "key_exprs": [f"{prefix}/{key}" for key in grant.key_exprs],
-                }
-            )
-        subjects.append({"id": f"user {role.user}", "usernames": [role.user]})
-        policies.append({"id": f"policy {role.user}", "rules": rule_ids, "subjects": [f"user {role.user}"]})
-    return {
-        "enabled": True,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    }
-
-
-def router_config(
-    role_list: Sequence[Role], dictionary_path: str, tls: Mapping[str, str] | None = None
-) -> dict[str, Any]:
-    """The router's config: mode router, access control, the user/password dictionary, and TLS if given."""
-    config: dict[str, Any] = {
-        "mode": "router",
-        "access_control": access_control(role_list),
-        "transport": {"auth": {"usrpwd": {"dictionary_file": dictionary_path}}},
-    }
-    if tls:
-        config["transport"]["link"] = {
-            "tls": {
-                "root_ca_certificate": tls["ca"],
-                "listen_certificate": tls["cert"],
-                "listen_private_key": tls["key"],
-            }
-        }
-    return config
-
-
-def client_config(user: str, password: str, tls: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """A client's config: its user and password (and the CA that signed the router's certificate)."""
-    config: dict[str, Any] = {"transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
-    if tls:
-        config["transport"]["link"] = {"tls": {"root_ca_certificate": tls["ca"]}}
-    return config
-
-
-def read_users(path: Path) -> dict[str, str]:
-    """`user:password` lines ('#' comments and blank lines skipped). Raises ValueError naming the line."""
-    users: dict[str, str] = {}
-    for number, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        user, sep, password = line.partition(":")
-        if not sep or not user or not password:
-            raise ValueError(f"{path}:{number}: want user:password, got {raw!r}")
-        if user in users:
-            raise ValueError(f"{path}:{number}: user {user!r} given twice")
-        users[user] = password
-    return users
-
-
-def _dump(value: Any, indent: int = 0, width: int = 116) -> str:
-    """JSON with nested containers kept on one line while they fit in `width` columns."""
-    flat = json.dumps(value)
-    if not isinstance(value, dict | list) or len(flat) + indent <= width or not value:
-        return flat
-    pad, inner = " " * indent, " " * (indent + 2)
-    if isinstance(value, list):
-        items = [inner + _dump(item, indent + 2, width) for item in value]
-        return "[\n" + ",\n".join(items) + "\n" + pad + "]"
-    items = [f"{inner}{json.dumps(key)}: {_dump(item, indent + 2, width)}" for key, item in value.items()]
-    return "{\n" + ",\n".join(items) + "\n" + pad + "}"
-
-
-def _json5(data: dict[str, Any], comment: str) -> str:
-    lines = "".join(f"// {text}\n" for text in comment.splitlines())
-    return lines + _dump(data) + "\n"
+from tools.acl import DICTIONARY, ROBOT_USERS, ROUTER_FILE, Role, read_users, roles, write_configs
+from tools.errors import BadInput
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -267,100 +84,61 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="overwrite files that exist")
 
 
-def _say(text: str) -> None:
-    print(f"fallin acl: {text}", file=sys.stderr)
+def _tls(args: argparse.Namespace) -> dict[str, str] | None:
+    given = [args.tls_ca, args.tls_cert, args.tls_key]
+    if any(given) and not all(given):
+        raise BadInput("TLS needs all of --tls-ca, --tls-cert and --tls-key")
+    return {"ca": args.tls_ca, "cert": args.tls_cert, "key": args.tls_key} if all(given) else None
 
 
-def _write(path: Path, text: str, secret: bool) -> None:
-    """Write `text` to `path`; a secret file is created with mode 0600 from the start (never readable by others)."""
-    flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC
-    fd = os.open(path, flags, 0o600 if secret else 0o644)
-    with os.fdopen(fd, "w", encoding="utf-8") as stream:
-        stream.write(text)
-    if secret:
-        os.chmod(path, 0o600)
+def _given_passwords(args: argparse.Namespace, role_list: list[Role]) -> dict[str, str]:
+    if not args.users:
+        return {}
+    try:
+        given = read_users(Path(args.users))
+    except OSError as error:
+        raise BadInput(f"cannot read {args.users}: {error.strerror or error}") from None
+    except ValueError as error:
+        raise BadInput(str(error)) from None
+    unknown = sorted(set(given) - {role.user for role in role_list})
+    if unknown:
+        raise BadInput(f"{args.users} names users this swarm does not have: {', '.join(unknown)}")
+    return given
+
+
+def _prepare(out: Path, files: list[str], force: bool) -> None:
+    """`out` made, and none of `files` in it unless `force`."""
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"{out} is not a directory")
+    existing = [name for name in files if (out / name).exists()]
+    if existing and not force:
+        raise BadInput(f"{out} already holds {', '.join(existing)} (pass --force to overwrite)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise BadInput(f"cannot create {out}: {error.strerror or error}") from None
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         role_list = roles(args.run, args.robots, args.robot_users)
-    except (ValueError, WireError) as error:
-        _say(str(error))
-        return 2
-    tls_given = [args.tls_ca, args.tls_cert, args.tls_key]
-    if any(tls_given) and not all(tls_given):
-        _say("TLS needs all of --tls-ca, --tls-cert and --tls-key")
-        return 2
-    tls = {"ca": args.tls_ca, "cert": args.tls_cert, "key": args.tls_key} if all(tls_given) else None
-    given: dict[str, str] = {}
-    if args.users:
-        try:
-            given = read_users(Path(args.users))
-        except OSError as error:
-            _say(f"cannot read {args.users}: {error.strerror or error}")
-            return 2
-        except ValueError as error:
-            _say(str(error))
-            return 2
-        unknown = sorted(set(given) - {role.user for role in role_list})
-        if unknown:
-            _say(f"{args.users} names users this swarm does not have: {', '.join(unknown)}")
-            return 2
-
+    except ValueError as error:
+        raise BadInput(str(error)) from None
+    tls = _tls(args)
+    given = _given_passwords(args, role_list)
     out = Path(args.out)
     files = [ROUTER_FILE, DICTIONARY, *(role.file for role in role_list)]
-    if out.exists() and not out.is_dir():
-        _say(f"{out} is not a directory")
-        return 2
-    existing = [name for name in files if (out / name).exists()]
-    if existing and not args.force:
-        _say(f"{out} already holds {', '.join(existing)} (pass --force to overwrite)")
-        return 2
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        _say(f"cannot create {out}: {error.strerror or error}")
-        return 2
+    _prepare(out, files, args.force)
     config_dir = args.config_dir or str(out.resolve())
-    dictionary_path = f"{config_dir.rstrip('/')}/{DICTIONARY}"
     passwords = {role.user: given.get(role.user) or secrets.token_urlsafe(18) for role in role_list}
-    runs = ", ".join(args.run)
-    header = f"generated by `fallin acl` for run(s) {runs}, robots 1..{args.robots}"
+    header = f"generated by `fallin acl` for run(s) {', '.join(args.run)}, robots 1..{args.robots}"
     try:
-        _write(
-            out / ROUTER_FILE,
-            _json5(
-                router_config(role_list, dictionary_path, tls),
-                f"{header}\nfallin router --listen tcp/0.0.0.0:7447 --zenoh-config {config_dir}/{ROUTER_FILE}",
-            ),
-            secret=False,
-        )
-        _write(out / DICTIONARY, "".join(f"{user}:{passwords[user]}\n" for user in passwords), secret=True)
-        for role in role_list:
-            _write(
-                out / role.file,
-                _json5(
-                    client_config(role.user, passwords[role.user], tls),
-                    f"{header}\nuser {role.user}: pass with --zenoh-config {config_dir}/{role.file}",
-                ),
-                secret=True,
-            )
+        write_configs(out, role_list, passwords, config_dir, tls, header)
     except OSError as error:
-        _say(f"cannot write into {out}: {error.strerror or error}")
-        return 2
+        raise BadInput(f"cannot write into {out}: {error.strerror or error}") from None
     print(f"wrote {len(files)} files into {out} (the processes see them in {config_dir}):")
     print(f"  {ROUTER_FILE:24s} the router: access control, user/password dictionary{', TLS' if tls else ''}")
     print(f"  {DICTIONARY:24s} user:password of every user (mode 0600)")
     for role in role_list:
         print(f"  {role.file:24s} user {role.user} (run {role.run})")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.commands.acl", description=(__doc__ or "").strip())
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())
