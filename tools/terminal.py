@@ -1,4 +1,4 @@
-"""What a person at a terminal sees: a one-line progress display while a run goes, and the summary after."""
+"""What a person at a terminal sees: one status line while something goes (a run, a replay), and tables after."""
 
 from __future__ import annotations
 
@@ -11,35 +11,48 @@ from world.monitor import ConvergenceMonitor, inversions
 from world.scenario import Scenario
 
 
-class Progress:
-    """Redraws one status line on stderr, at most `interval` seconds apart, and only on a terminal."""
+class StatusLine:
+    """One line on a terminal, redrawn in place at most `interval` seconds apart; nothing when `stream` is no
+    terminal. Every progress display of fallin draws through it."""
 
-    def __init__(self, scenario: Scenario, stream: TextIO = sys.stderr, interval: float = 0.25) -> None:
-        self.scenario = scenario
+    def __init__(self, stream: TextIO = sys.stderr, interval: float = 0.25) -> None:
         self.stream = stream
         self.interval = interval
         self.enabled = stream.isatty()
         self._last = 0.0
 
-    def update(self, state: WorldState, monitor: ConvergenceMonitor) -> None:
-        if not self.enabled:
+    def due(self) -> bool:
+        """Whether a redraw now would be shown (so a caller can skip building the text)."""
+        return self.enabled and time.monotonic() - self._last >= self.interval
+
+    def show(self, text: str, force: bool = False) -> None:
+        if not self.enabled or not (force or self.due()):
             return
-        now = time.monotonic()
-        if now - self._last < self.interval:
-            return
-        self._last = now
-        line = (
-            f"{self.scenario.name} [{self.scenario.profile.name}] t={state.t:7.1f}s "
-            f"inversions={inversions(state):3d} moving={monitor.moving:3d}/{len(state.robots)} "
-            f"collisions={state.collisions}"
-        )
-        self.stream.write("\r" + line + "\x1b[K")
+        self._last = time.monotonic()
+        self.stream.write("\r" + text + "\x1b[K")
         self.stream.flush()
 
     def close(self) -> None:
         if self.enabled:
             self.stream.write("\r\x1b[K")
             self.stream.flush()
+
+
+class Progress(StatusLine):
+    """The status line of a run: time, inversions, robots moving, collisions."""
+
+    def __init__(self, scenario: Scenario, stream: TextIO = sys.stderr, interval: float = 0.25) -> None:
+        super().__init__(stream, interval)
+        self.scenario = scenario
+
+    def update(self, state: WorldState, monitor: ConvergenceMonitor) -> None:
+        if not self.due():
+            return
+        self.show(
+            f"{self.scenario.name} [{self.scenario.profile.name}] t={state.t:7.1f}s "
+            f"inversions={inversions(state):3d} moving={monitor.moving:3d}/{len(state.robots)} "
+            f"collisions={state.collisions}"
+        )
 
 
 def print_summary(report: dict[str, Any], stream: TextIO = sys.stdout) -> None:
@@ -55,7 +68,5 @@ def print_summary(report: dict[str, Any], stream: TextIO = sys.stdout) -> None:
         "  id       x0       y0   ->       x        y",
     ]
     for robot in report["robots"]:
-        lines.append(
-            f"{robot['id']:4d} {robot['x0']:8.3f} {robot['y0']:8.3f}   -> {robot['x']:8.3f} {robot['y']:8.3f}"
-        )
+        lines.append(f"{robot['id']:4d} {robot['x0']:8.3f} {robot['y0']:8.3f}   -> {robot['x']:8.3f} {robot['y']:8.3f}")
     stream.write("\n".join(lines) + "\n")

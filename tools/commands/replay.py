@@ -25,22 +25,20 @@ Exit status: 0 replayed (or interrupted with SIGINT/SIGTERM), 1 zenoh could not 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import threading
-import time
-from dataclasses import dataclass
 
 import zenoh
 
-from agents.wire import ROOT, RUN_PATTERN, WireError, check_run
-from tools.mcap.reader import Recording, RecordingError
+from agents.wire import RUN_PATTERN, WireError, check_run
+from tools.errors import BadInput
+from tools.mcap.reader import Recording
+from tools.mcap.replayer import Plan, Replayer
 from tools.mcap.writer import alive_topic, scene_topic
-from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
+from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 
 REPLAY_SUFFIX = "-replay"
-PROGRESS_INTERVAL = 0.25
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,35 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(parser)
 
 
-class ReplayError(ValueError):
+class ReplayError(BadInput):
     """A bad argument, with a message for the user."""
-
-
-@dataclass(frozen=True)
-class Plan:
-    """Which recorded keys are replayed, and under which keys."""
-
-    recorded_run: str
-    run: str
-    remaps: tuple[tuple[str, str], ...]
-    keys: zenoh.KeyExpr | None
-
-    def selected(self, key: str) -> bool:
-        if self.keys is None:
-            return True
-        try:
-            return self.keys.intersects(zenoh.KeyExpr(key))
-        except zenoh.ZError:
-            return False
-
-    def target(self, key: str) -> str:
-        for old, new in self.remaps:
-            if key == old or key.startswith(old + "/"):
-                return new + key[len(old) :]
-        prefix = f"{ROOT}/{self.recorded_run}/"
-        if key.startswith(prefix):
-            return f"{ROOT}/{self.run}/{key[len(prefix) :]}"
-        return key
 
 
 def default_run(recorded: str) -> str:
@@ -139,175 +110,51 @@ def make_plan(args: argparse.Namespace, recorded_run: str | None) -> Plan:
     return Plan(recorded, run, _remaps(args.remap), keys)
 
 
-class _Progress:
-    def __init__(self, total_s: float, stream=sys.stderr) -> None:
-        self.total_s = total_s
-        self.stream = stream
-        self.enabled = stream.isatty()
-        self._last = 0.0
-
-    def update(self, at_s: float, sent: int, force: bool = False) -> None:
-        now = time.monotonic()
-        if not self.enabled or (not force and now - self._last < PROGRESS_INTERVAL):
-            return
-        self._last = now
-        self.stream.write(f"\rreplay {at_s:8.2f} / {self.total_s:.2f} s  {sent} messages\x1b[K")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
-
-
-class Replayer:
-    """Publishes the selected messages of one recording on `session`, paced, and counts them."""
-
-    def __init__(self, session: zenoh.Session, recording: Recording, plan: Plan, stop: threading.Event) -> None:
-        self.session = session
-        self.recording = recording
-        self.plan = plan
-        self.stop = stop
-        self.skip = {scene_topic(plan.recorded_run)} if plan.recorded_run != "unknown" else set()
-        self.alive = alive_topic(plan.recorded_run) if plan.recorded_run != "unknown" else None
-        self.publishers: dict[str, zenoh.Publisher] = {}
-        self.tokens: dict[str, zenoh.LivelinessToken] = {}
-        self.counts: dict[str, int] = {}
-
-    def publisher(self, key: str) -> zenoh.Publisher:
-        publisher = self.publishers.get(key)
-        if publisher is None:
-            publisher = self.publishers[key] = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK
-            )
-        return publisher
-
-    def wait_for_subscribers(self, topics: list[str], timeout: float) -> list[str]:
-        """Declare the publishers of `topics` and wait until each has a matching subscriber; the keys without
-        one after `timeout` seconds."""
-        deadline = time.monotonic() + timeout
-        missing = []
-        for topic in topics:
-            publisher = self.publisher(self.plan.target(topic))
-            matched = threading.Event()
-            listener = publisher.declare_matching_listener(lambda status, m=matched: status.matching and m.set())
-            try:
-                while not publisher.matching_status.matching and not self.stop.is_set():
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0 or matched.wait(min(remaining, 0.1)):
-                        break
-                if not publisher.matching_status.matching:
-                    missing.append(publisher.key_expr)
-            finally:
-                listener.undeclare()
-        return [str(k) for k in missing]
-
-    def _liveliness(self, payload: bytes) -> None:
-        try:
-            change = json.loads(payload)
-            key, kind = str(change["key"]), change["kind"]
-        except (ValueError, KeyError, TypeError):
-            return
-        if not self.plan.selected(key):
-            return
-        target = self.plan.target(key)
-        if kind == "put" and target not in self.tokens:
-            self.tokens[target] = self.session.liveliness().declare_token(target)
-        elif kind == "delete" and target in self.tokens:
-            self.tokens.pop(target).undeclare()
-        else:
-            return
-        self.counts[f"{target} (liveliness)"] = self.counts.get(f"{target} (liveliness)", 0) + 1
-
-    def play(self, rate: float, start_offset: float, total_s: float) -> bool:
-        """One pass over the file; False if interrupted."""
-        progress = _Progress(total_s / rate)
-        origin: int | None = None
-        start = time.monotonic()
-        sent = 0
-        try:
-            for channel, message in self.recording.messages():
-                if origin is None:
-                    origin = message.log_time + round(start_offset * 1e9)
-                if message.log_time < origin or channel.topic in self.skip:
-                    continue
-                is_alive = channel.topic == self.alive
-                if not is_alive and not self.plan.selected(channel.topic):
-                    continue
-                delay = start + (message.log_time - origin) / 1e9 / rate - time.monotonic()
-                if delay > 0 and self.stop.wait(delay):
-                    return False
-                if self.stop.is_set():
-                    return False
-                if is_alive:
-                    self._liveliness(message.data)
-                    continue
-                target = self.plan.target(channel.topic)
-                self.publisher(target).put(message.data, timestamp=self.session.new_timestamp())
-                self.counts[target] = self.counts.get(target, 0) + 1
-                sent += 1
-                progress.update((message.log_time - origin) / 1e9 / rate, sent)
-            return True
-        finally:
-            progress.close()
-
-    def clear_tokens(self) -> None:
-        for token in self.tokens.values():
-            token.undeclare()
-        self.tokens.clear()
-
-
 def run(args: argparse.Namespace) -> int:
-    try:
-        recording = Recording(args.file)
-        overview = recording.overview()
-        plan = make_plan(args, overview.run)
-    except (RecordingError, ReplayError) as exc:
-        print(f"fallin replay: {exc}", file=sys.stderr)
-        return 2
+    recording = Recording(args.file)
+    overview = recording.overview()
+    plan = make_plan(args, overview.run)
     skip = {scene_topic(plan.recorded_run), alive_topic(plan.recorded_run)} if overview.run else set()
     topics = [c.topic for c in overview.channels if c.count and c.topic not in skip and plan.selected(c.topic)]
     if not topics and not (overview.run and any(c.topic == alive_topic(plan.recorded_run) for c in overview.channels)):
         why = f"no recorded key matches --keys {args.keys}" if args.keys else "no messages to replay"
-        print(f"fallin replay: {args.file}: {why}", file=sys.stderr)
-        return 2
+        raise BadInput(f"{args.file}: {why}")
     for topic in topics:
         try:
             zenoh.KeyExpr(plan.target(topic))
         except zenoh.ZError:
-            print(f"fallin replay: {topic} would become the invalid key {plan.target(topic)!r}", file=sys.stderr)
-            return 2
+            raise BadInput(f"{topic} would become the invalid key {plan.target(topic)!r}") from None
     if plan.run == plan.recorded_run and not plan.remaps:
         print(f"fallin replay: replaying into the recorded run's own namespace {plan.run!r}", file=sys.stderr)
     if not recording.finalized:
         print(f"fallin replay: {args.file} is incomplete (not finalized): replaying what is readable", file=sys.stderr)
     total_s = max(overview.duration - args.start_offset, 0.0)
-    passes = 0
-    with stop_on_signals() as stop:
-        try:
-            with open_session(args) as session:
-                replayer = Replayer(session, recording, plan, stop)
-                if args.wait_match > 0:
-                    missing = replayer.wait_for_subscribers(topics, args.wait_match)
-                    if missing:
-                        shown = ", ".join(missing[:3]) + (" ..." if len(missing) > 3 else "")
-                        print(f"fallin replay: no subscriber after {args.wait_match:g} s on {shown}", file=sys.stderr)
-                print(f"fallin replay: replaying {args.file} as run {plan.run} at rate {args.rate:g}", file=sys.stderr)
-                while not stop.is_set():
-                    finished = replayer.play(args.rate, args.start_offset, total_s)
-                    passes += 1
-                    if not finished or not args.loop:
-                        break
-                    replayer.clear_tokens()
-                replayer.clear_tokens()
-        except ZenohConfigError as exc:
-            print(f"fallin replay: {exc}", file=sys.stderr)
-            return 2
-        except ZenohOpenError as exc:
-            print(f"fallin replay: {exc}", file=sys.stderr)
-            return 1
+    with stop_on_signals() as stop, open_session(args) as session:
+        replayer = Replayer(session, recording, plan, stop)
+        passes = _replay(args, replayer, plan, topics, total_s, stop)
     total = sum(n for key, n in replayer.counts.items() if not key.endswith("(liveliness)"))
     lines = [f"replayed {total} messages on {len(replayer.publishers)} keys as run {plan.run} ({passes} pass(es))"]
     lines += [f"{count:10d}  {key}" for key, count in sorted(replayer.counts.items())]
     print("\n".join(lines), flush=True)
     return 0
+
+
+def _replay(
+    args: argparse.Namespace, replayer: Replayer, plan: Plan, topics: list[str], total_s: float, stop: threading.Event
+) -> int:
+    """Wait for the subscribers (--wait-match), then play the file (again and again with --loop); the passes."""
+    if args.wait_match > 0:
+        missing = replayer.wait_for_subscribers(topics, args.wait_match)
+        if missing:
+            shown = ", ".join(missing[:3]) + (" ..." if len(missing) > 3 else "")
+            print(f"fallin replay: no subscriber after {args.wait_match:g} s on {shown}", file=sys.stderr)
+    print(f"fallin replay: replaying {args.file} as run {plan.run} at rate {args.rate:g}", file=sys.stderr)
+    passes = 0
+    while not stop.is_set():
+        finished = replayer.play(args.rate, args.start_offset, total_s)
+        passes += 1
+        if not finished or not args.loop:
+            break
+        replayer.clear_tokens()
+    replayer.clear_tokens()
+    return passes
