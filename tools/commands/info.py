@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
-from tools.mcap.reader import Overview, RecordingError, open_recording, status_line
+from tools.mcap.reader import Overview, open_recording, status_line
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,11 +89,7 @@ def format_text(info: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        _, overview = open_recording(args.file)
-    except RecordingError as exc:
-        print(f"fallin info: {exc}", file=sys.stderr)
-        return 2
+    _, overview = open_recording(args.file)
     info = as_dict(overview)
     print(json.dumps(info) if args.json else format_text(info))
     return 0

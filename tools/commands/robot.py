@@ -9,17 +9,11 @@ world went away for more than a few seconds; 2 on bad arguments or zenoh setting
 from __future__ import annotations
 
 import argparse
-import sys
 
 from agents.robot import ClaimError, RobotProcess, claim
-from agents.wire import Keys, WireError, check_robot_id
-from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
-
-
-def _say(text: str) -> None:
-    """A line on stderr in one write (a run's processes often share the stream)."""
-    sys.stderr.write(f"fallin robot: {text}\n")
-    sys.stderr.flush()
+from agents.wire import Keys, check_robot_id
+from tools.errors import BadInput, Failed
+from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,31 +26,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        keys = Keys(args.run)
-        if args.id is not None:
-            check_robot_id(args.id)
-    except WireError as error:
-        _say(str(error))
-        return 2
+    keys = Keys(args.run)
+    if args.id is not None:
+        check_robot_id(args.id)
     if not args.claim_timeout > 0:
-        _say(f"--claim-timeout must be > 0, got {args.claim_timeout}")
-        return 2
-    with stop_on_signals() as stop:
+        raise BadInput(f"--claim-timeout must be > 0, got {args.claim_timeout}")
+    with stop_on_signals() as stop, open_session(args) as session:
         try:
-            with open_session(args) as session:
-                try:
-                    granted = claim(session, keys, args.id, args.claim_timeout, stop)
-                except InterruptedError:
-                    return 0
-                except ClaimError as error:
-                    who = f"robot {args.id}" if args.id is not None else "robot"
-                    _say(f"{who}: {error}")
-                    return 1
-                return RobotProcess(session, keys, granted, stop).run()
-        except ZenohConfigError as error:
-            _say(str(error))
-            return 2
-        except ZenohOpenError as error:
-            _say(str(error))
-            return 1
+            granted = claim(session, keys, args.id, args.claim_timeout, stop)
+        except InterruptedError:
+            return 0
+        except ClaimError as error:
+            who = f"robot {args.id}" if args.id is not None else "robot"
+            raise Failed(f"{who}: {error}") from None
+        return RobotProcess(session, keys, granted, stop).run()

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tools.errors import exit_status
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -34,26 +35,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     # Handlers first: a signal that arrives while zenoh is opening still stops the router cleanly.
     with stop_on_signals() as stop:
-        try:
-            settings = effective_settings(args, default_mode="router")
-            with open_session(args, default_mode="router"):
-                endpoints = ",".join(settings.listen or ())
-                print(f"fallin router listening on {endpoints or '(no listen endpoints)'}", file=sys.stderr)
-                print(f"ready {endpoints}", flush=True)
-                stop.wait()
-        except ZenohConfigError as error:
-            print(f"fallin router: {error}", file=sys.stderr)
-            return 2
-        except ZenohOpenError as error:
-            print(f"fallin router: {error}", file=sys.stderr)
-            return 1
+        settings = effective_settings(args, default_mode="router")
+        with open_session(args, default_mode="router"):
+            endpoints = ",".join(settings.listen or ())
+            print(f"fallin router listening on {endpoints or '(no listen endpoints)'}", file=sys.stderr)
+            print(f"ready {endpoints}", flush=True)
+            stop.wait()
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`python -m tools.commands.router`: the router without the `fallin` entry point (errors as `fallin router`)."""
     parser = argparse.ArgumentParser(prog="python -m tools.commands.router", description=(__doc__ or "").strip())
     add_arguments(parser)
-    return run(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except (ZenohConfigError, ZenohOpenError) as error:
+        print(f"fallin router: {error}", file=sys.stderr)
+        return exit_status(error) or 1
 
 
 if __name__ == "__main__":

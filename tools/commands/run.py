@@ -25,7 +25,7 @@ import sys
 import threading
 import time
 
-from agents.wire import WireError, check_run
+from agents.wire import check_run
 from tools.mcap.foxglove import BODY_METADATA, body_metadata
 from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
 from tools.procs import Child, child_environment
@@ -206,12 +206,8 @@ def _stop(proc: Child, what: str, grace: float = STOP_GRACE) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        scenario = scenario_from_args(args)
-        name = check_run(args.run) if args.run is not None else fresh_run_name()
-    except (scenarios.ScenarioError, WireError) as error:
-        say(str(error))
-        return 2
+    scenario = scenario_from_args(args)
+    name = check_run(args.run) if args.run is not None else fresh_run_name()
     with stop_on_signals() as stop:
         orchestra = Orchestra(args, scenario, name, stop)
         try:

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
+from tools.errors import BadInput
 from tools.inprocess import simulate
 from tools.options import add_scenario_arguments, scenario_from_args
 from tools.terminal import print_summary
-from world import scenario as scenarios
 from world.monitor import exit_status
 
 
@@ -26,11 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        scenario = scenario_from_args(args)
-    except scenarios.ScenarioError as exc:
-        print(f"fallin sim: {exc}", file=sys.stderr)
-        return 2
+    scenario = scenario_from_args(args)
     recording = None
     if getattr(args, "record", None):
         from tools.mcap.sim import SimRecording  # only a recording sim needs mcap
@@ -38,8 +33,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             recording = SimRecording(args.record, args.run, scenario)
         except (OSError, ValueError) as exc:  # ValueError: WireError for a bad --run
-            print(f"fallin sim: cannot record into {args.record}: {exc}", file=sys.stderr)
-            return 2
+            raise BadInput(f"cannot record into {args.record}: {exc}") from None
     report = None
     try:
         report = simulate(scenario, (recording.observe,), (recording.start,)) if recording else simulate(scenario)

@@ -12,16 +12,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 
 import numpy as np
 
 from agents import sorter
+from tools.errors import BadInput, Failed
 
-PROG = "fallin sorter"
 
-
-class _BadInput(ValueError):
+class _BadInput(BadInput, ValueError):
     pass
 
 
@@ -98,12 +96,9 @@ def run(args: argparse.Namespace) -> int:
         steps = _steps(args.steps)
         b, a = sorter.integrate(b0, a0, dt=dt, steps=steps, integrator=args.integrator)
     except ValueError as exc:  # _BadInput, and the sorter's own checks (lengths, integrator)
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
+        raise BadInput(str(exc)) from None
     if not (np.all(np.isfinite(b)) and np.all(np.isfinite(a))):
-        message = f"the {args.integrator} integration diverged (non-finite values); try a smaller --dt"
-        print(f"{PROG}: {message}", file=sys.stderr)
-        return 1
+        raise Failed(f"the {args.integrator} integration diverged (non-finite values); try a smaller --dt")
     if args.json:
         print(json.dumps({"b": b.tolist(), "a": a.tolist()}))
         return 0

@@ -14,11 +14,10 @@ import argparse
 import json
 import sys
 
-from agents.wire import WireError, check_run
+from agents.wire import check_run
 from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
 from tools.terminal import print_summary
-from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
-from world import scenario as scenarios
+from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 from world.server import ServerOptions, WorldServer, write_stats
 
 
@@ -36,12 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        check_run(args.run)
-        scenario = scenario_from_args(args)
-    except (WireError, scenarios.ScenarioError) as error:
-        _say(str(error))
-        return 2
+    check_run(args.run)
+    scenario = scenario_from_args(args)
     options = ServerOptions(
         clock=args.clock,
         rate=args.rate,
@@ -49,17 +44,9 @@ def run(args: argparse.Namespace) -> int:
         command_timeout=args.command_timeout,
         deadman=args.deadman,
     )
-    with stop_on_signals() as stop:
-        try:
-            with open_session(args) as session:
-                server = WorldServer(scenario, args.run, session, stop, options)
-                status, report = server.serve()
-        except ZenohConfigError as error:
-            _say(str(error))
-            return 2
-        except ZenohOpenError as error:
-            _say(str(error))
-            return 1
+    with stop_on_signals() as stop, open_session(args) as session:
+        server = WorldServer(scenario, args.run, session, stop, options)
+        status, report = server.serve()
     if args.stats:
         try:
             write_stats(args.stats, report, server)
