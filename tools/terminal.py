@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Iterable, Sequence
 from typing import Any, TextIO
 
 from agents.wire import WorldState
@@ -53,6 +54,19 @@ class Progress(StatusLine):
             f"inversions={inversions(state):3d} moving={monitor.moving:3d}/{len(state.robots)} "
             f"collisions={state.collisions}"
         )
+
+
+def table(headers: Sequence[str], rows: Iterable[Sequence[str]], left: int = 0) -> str:
+    """A plain-text table: a header, a rule of dashes, then `rows`; the first `left` columns flush left, the others
+    right (numbers)."""
+    lines = [tuple(headers), *(tuple(row) for row in rows)]
+    widths = [max(len(cell) for cell in column) for column in zip(*lines, strict=True)]
+
+    def render(line: Sequence[str]) -> str:
+        cells = (c.ljust(w) if i < left else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True)))
+        return "  ".join(cells).rstrip()
+
+    return "\n".join([render(lines[0]), "  ".join("-" * w for w in widths), *map(render, lines[1:])])
 
 
 def print_summary(report: dict[str, Any], stream: TextIO = sys.stdout) -> None:

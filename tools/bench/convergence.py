@@ -7,6 +7,8 @@ prints the share of seeds that ended sorted and converged and the quartiles of t
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import multiprocessing
 import statistics
 import sys
@@ -14,6 +16,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 from tools.inprocess import simulate
+from tools.terminal import table
 from world import scenario as scenarios
 
 # The paper's Section 5: approximate convergence times (s) of its Fig. 4 rows.
@@ -28,32 +31,64 @@ def _one(job: tuple[str, int | None, str, int]) -> tuple[bool, float | None, flo
     return report["sorted"] and report["converged"], report["convergence_time"], time.perf_counter() - start
 
 
+def _row(label: str, profile: str, paper: int | None, rows: list[tuple[bool, float | None, float]]) -> dict:
+    times = sorted(t for ok, t, _ in rows if ok and t is not None)
+    quartiles = statistics.quantiles(times, n=4, method="inclusive") if len(times) >= 2 else [math.nan] * 3
+    return {
+        "scenario": label,
+        "profile": profile,
+        "converged": len(times),
+        "seeds": len(rows),
+        "t25": quartiles[0],
+        "median": quartiles[1],
+        "t75": quartiles[2],
+        "max": max(times, default=math.nan),
+        "paper": paper,
+        "wall_per_run": statistics.mean(w for _, _, w in rows),
+    }
+
+
+def format_table(rows: list[dict]) -> str:
+    headers = ("scenario", "profile", "converged", "t25", "median", "t75", "max", "paper", "median/paper", "wall/run")
+    body = [
+        (
+            row["scenario"],
+            row["profile"],
+            f"{row['converged']}/{row['seeds']}",
+            *(f"{row[key]:.1f}" for key in ("t25", "median", "t75", "max")),
+            str(row["paper"] or "-"),
+            f"{row['median'] / row['paper']:.2f}x" if row["paper"] else "-",
+            f"{row['wall_per_run']:.1f}s",
+        )
+        for row in rows
+    ]
+    return table(headers, body, left=2)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m tools.bench.convergence", description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20, help="seeds 1..N per scenario (default 20)")
     parser.add_argument("--profiles", default="ideal,lifelike", help="comma-separated (default both)")
     parser.add_argument("--workers", type=int, default=multiprocessing.cpu_count())
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = parser.parse_args(argv)
     profiles = args.profiles.split(",")
+    if args.seeds < 1 or args.workers < 1 or not set(profiles) <= set(scenarios.PROFILES):
+        print(f"bench: --seeds and --workers >= 1, --profiles among {sorted(scenarios.PROFILES)}", file=sys.stderr)
+        return 2
     jobs = [(name, robots, profile, seed) for name, robots in CASES for profile in profiles
-            for seed in range(1, args.seeds + 1)]
+            for seed in range(1, args.seeds + 1)]  # fmt: skip
     with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         results = dict(zip(jobs, pool.map(_one, jobs), strict=True))
-
-    print(f"{'scenario':10s} {'profile':9s} {'converged':>10s} {'t25':>7s} {'median':>7s} {'t75':>7s} "
-          f"{'max':>7s} {'paper':>6s} {'wall/run':>9s}")
+    rows = []
     for name, robots in CASES:
         label = name if robots is None else f"{name}-{robots}"
         for profile in profiles:
-            rows = [results[(name, robots, profile, seed)] for seed in range(1, args.seeds + 1)]
-            times = sorted(t for ok, t, _ in rows if ok and t is not None)
-            quartiles = statistics.quantiles(times, n=4, method="inclusive") if len(times) >= 2 else [float("nan")] * 3
             paper = PAPER.get(name, (None, None))[0 if profile == "ideal" else 1]
-            print(
-                f"{label:10s} {profile:9s} {len(times):4d}/{len(rows):<5d} {quartiles[0]:7.1f} {quartiles[1]:7.1f} "
-                f"{quartiles[2]:7.1f} {max(times, default=float('nan')):7.1f} {paper or '-':>6} "
-                f"{statistics.mean(w for _, _, w in rows):8.1f}s"
+            rows.append(
+                _row(label, profile, paper, [results[(name, robots, profile, s)] for s in range(1, args.seeds + 1)])
             )
+    print(json.dumps(rows) if args.json else format_table(rows))
     return 0
 
 

@@ -30,6 +30,7 @@ from agents.wire import encode
 from tools.bench.pingpong import summarize
 from tools.inprocess import simulate
 from tools.procs import Child
+from tools.terminal import table
 from tools.zenoh_args import stop_on_signals
 from world import scenario as scenarios
 from world.world import World
@@ -44,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=2, help="seed of the random scenario (default 2)")
     parser.add_argument("--profile", choices=sorted(scenarios.PROFILES), default="lifelike")
     parser.add_argument("--pings", type=int, default=2000, help="timed ping-pong round trips (default 2000)")
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
 
 
 def _child(argv: list[str], stop: threading.Event) -> tuple[int, str, str]:
@@ -64,16 +66,15 @@ def _percentiles_us(samples_us: Sequence[float]) -> dict[str, float]:
 
 def _pingpong(sizes: Sequence[int], count: int, stop: threading.Event) -> dict[int, dict[str, float]]:
     """size -> {median_us, p99_us} of a raw zenoh ping-pong (express off, as the world and robots publish)."""
-    argv = ["tools.bench.pingpong", "--count", str(count), "--warmup", "200", "--express", "off"]
+    argv = ["tools.bench.pingpong", "--count", str(count), "--warmup", "200", "--express", "off", "--json"]
     status, out, err = _child([*argv, "--sizes", ",".join(map(str, sizes))], stop)
     rows = {}
     if status != 0 and not stop.is_set():
         _failed("the ping-pong", status, err)
     if status == 0:
-        for line in out.splitlines():
-            cells = line.split()
-            if len(cells) == 7 and cells[0].isdigit() and cells[1] in ("no", "yes"):
-                rows[int(cells[0])] = {"median_us": float(cells[4]), "p99_us": float(cells[5])}
+        document = next(line for line in reversed(out.splitlines()) if line.startswith("{"))
+        for row in json.loads(document)["rows"]:
+            rows[row["size"]] = {"median_us": row["median_us"], "p99_us": row["p99_us"]}
     return rows
 
 
@@ -147,12 +148,7 @@ def format_table(rows: Sequence[dict], pings: dict[int, dict[str, float]]) -> st
                 f"{ping['p99_us']:.0f}" if ping else "-",
             )
         )
-    widths = [max(len(cell) for cell in column) for column in zip(headers, *body, strict=True)]
-    lines = [
-        "  ".join(cell.rjust(width) for cell, width in zip(line, widths, strict=True)) for line in [headers, *body]
-    ]
-    lines.insert(1, "  ".join("-" * width for width in widths))
-    return "\n".join(lines)
+    return table(headers, body)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -178,6 +174,9 @@ def run(args: argparse.Namespace) -> int:
         pings = _pingpong(sorted({row["obs_bytes"] for row in rows}), args.pings, stop)
         if stop.is_set():
             return 1
+    if args.json:
+        print(json.dumps({"profile": args.profile, "seed": args.seed, "rows": rows, "pingpong": pings}))
+        return 0
     print(
         f"lockstep over zenoh on 127.0.0.1 ({os.cpu_count()} CPUs), {args.profile} profile, random scenario, "
         f"seed {args.seed}: world + router + n robot processes vs. `fallin sim` in one process"

@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from tools.procs import Child
+from tools.terminal import table
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -60,6 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--express", choices=("both", "off", "on"), default="both", help="zenoh express flag per row (default both)"
     )
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     parser.add_argument("--json-lines", action="store_true", help=argparse.SUPPRESS)  # ping -> orchestrator
     add_zenoh_arguments(parser)
 
@@ -96,12 +98,7 @@ def format_table(rows: Sequence[dict]) -> str:
         )
         for row in rows
     ]
-    widths = [max(len(cell) for cell in column) for column in zip(headers, *body, strict=True)]
-    lines = [
-        "  ".join(cell.rjust(width) for cell, width in zip(line, widths, strict=True)) for line in [headers, *body]
-    ]
-    lines.insert(1, "  ".join("-" * width for width in widths))
-    return "\n".join(lines)
+    return table(headers, body)
 
 
 # --- the roles -----------------------------------------------------------------------------------------------
@@ -271,6 +268,9 @@ def _measure(args: argparse.Namespace, start: Callable[[str, list[str]], Child])
         print(f"bench: the ping process failed (status {ping_status})", file=sys.stderr)
         return 1
     rows = [json.loads(line.removeprefix("result ")) for line in results]
+    if args.json:
+        print(json.dumps({"zenoh": _zenoh_version(), "count": args.count, "warmup": args.warmup, "rows": rows}))
+        return 0
     print(
         f"zenoh {_zenoh_version()}: round trip ping -> router -> pong -> router -> ping over 127.0.0.1, "
         f"{args.count} timed after {args.warmup} warm-up per row"

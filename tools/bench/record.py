@@ -44,6 +44,7 @@ from tools.bench.pingpong import _wait_matching
 from tools.mcap.reader import Recording
 from tools.mcap.writer import alive_topic, scene_topic
 from tools.procs import Child
+from tools.terminal import table
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -223,17 +224,21 @@ def trial(endpoint: str, workdir: Path, robots: int, tick_rate: float, ticks: in
 
 
 def format_table(rows: list[dict]) -> str:
-    lines = [
-        f"{'ticks/s':>8} {'target msg/s':>12} {'sent msg/s':>10} {'MiB/s':>7} {'recorded':>9} {'lost':>6} "
-        f"{'missed':>6}  result"
-    ]
-    for row in rows:
-        verdict = "ok" if row["ok"] else ("LOSS" if row["lost"] or row["missed"] else "publisher too slow")
-        lines.append(
-            f"{row['tick_rate']:8.1f} {row['target']:12.0f} {row['rate']:10.0f} {row['mib_s']:7.2f} "
-            f"{row['recorded']:9d} {row['lost']:6d} {row['missed']:6d}  {verdict}"
+    headers = ("ticks/s", "target msg/s", "sent msg/s", "MiB/s", "recorded", "lost", "missed", "result")
+    body = [
+        (
+            f"{row['tick_rate']:.1f}",
+            f"{row['target']:.0f}",
+            f"{row['rate']:.0f}",
+            f"{row['mib_s']:.2f}",
+            str(row["recorded"]),
+            str(row["lost"]),
+            str(row["missed"]),
+            "ok" if row["ok"] else ("LOSS" if row["lost"] or row["missed"] else "publisher too slow"),
         )
-    return "\n".join(lines)
+        for row in rows
+    ]
+    return table(headers, body)
 
 
 def _sweep(endpoint: str, workdir: Path, args: argparse.Namespace) -> list[dict]:
@@ -242,7 +247,7 @@ def _sweep(endpoint: str, workdir: Path, args: argparse.Namespace) -> list[dict]
     def measure(rate: float) -> dict:
         row = trial(endpoint, workdir, args.robots, rate, max(int(rate * args.seconds), 1), args.queue)
         rows.append(row)
-        print(format_table([row]).splitlines()[1], file=sys.stderr, flush=True)
+        print(format_table([row]).splitlines()[-1], file=sys.stderr, flush=True)
         return row
 
     if args.rates:
