@@ -16,41 +16,10 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from agents import wire
+from tools.mcap.overview import ChannelInfo, Overview, status_line
 from tools.mcap.writer import MAGIC, METADATA_NAME, WALL_CLOCK, RecordingError
 
-
-@dataclass
-class ChannelInfo:
-    id: int
-    topic: str
-    message_encoding: str
-    schema_name: str
-    schema_encoding: str
-    count: int = 0
-
-
-@dataclass
-class Overview:
-    """What `fallin info` shows: from the summary of a finalized file, else from a linear scan."""
-
-    path: Path
-    size: int
-    finalized: bool
-    problem: str | None
-    messages: int
-    start: int | None
-    end: int | None
-    channels: list[ChannelInfo]
-    schemas: list[Schema]
-    metadata: dict[str, str]
-    clock: str
-    run: str | None
-
-    @property
-    def duration(self) -> float:
-        if self.start is None or self.end is None:
-            return 0.0
-        return (self.end - self.start) / 1e9
+__all__ = ["ChannelInfo", "Overview", "Recording", "RecordingError", "open_recording", "status_line"]
 
 
 @dataclass
@@ -159,73 +128,17 @@ class Recording:
         """Channels, counts, times, schemas and metadata. A finalized file answers from its summary; another
         is scanned to its last readable record. Raises RecordingError if it is no fallin recording."""
         summary = self._summary
-        stats = summary.statistics if summary is not None else None
-        if self.finalized and summary is not None and stats is not None:
-            with open(self.path, "rb") as stream:
-                try:
-                    meta_records = list(SeekingReader(stream).iter_metadata())
-                except Exception as exc:
-                    raise RecordingError(f"{self.path}: damaged metadata: {_describe(exc)}") from None
-            schemas = dict(summary.schemas)
-            channels = []
-            for channel in summary.channels.values():
-                schema = schemas.get(channel.schema_id)
-                channels.append(
-                    ChannelInfo(
-                        channel.id,
-                        channel.topic,
-                        channel.message_encoding,
-                        schema.name if schema else "",
-                        schema.encoding if schema else "",
-                        count=stats.channel_message_counts.get(channel.id, 0),
-                    )
-                )
-            start = stats.message_start_time if stats.message_count else None
-            end = stats.message_end_time if stats.message_count else None
-            messages, problem = stats.message_count, None
+        if self.finalized and summary is not None and summary.statistics is not None:
+            channels, schemas, meta_records, messages, problem, start, end = self._from_summary(summary)
         else:
-            counts: dict[int, ChannelInfo] = {}
-            start = end = None
-            for channel, message in self.messages():
-                info = counts.get(channel.id)
-                if info is None:
-                    schema = self._state.schemas.get(channel.schema_id)
-                    info = counts[channel.id] = ChannelInfo(
-                        channel.id,
-                        channel.topic,
-                        channel.message_encoding,
-                        schema.name if schema else "",
-                        schema.encoding if schema else "",
-                    )
-                info.count += 1
-                start = message.log_time if start is None else min(start, message.log_time)
-                end = message.log_time if end is None else max(end, message.log_time)
-            for channel in self._state.channels.values():  # channels declared but without messages
-                if channel.id not in counts:
-                    schema = self._state.schemas.get(channel.schema_id)
-                    counts[channel.id] = ChannelInfo(
-                        channel.id,
-                        channel.topic,
-                        channel.message_encoding,
-                        schema.name if schema else "",
-                        schema.encoding if schema else "",
-                    )
-            channels = sorted(counts.values(), key=lambda c: c.id)
-            schemas = dict(self._state.schemas)
-            meta_records = self._state.metadata
-            messages, problem = self._state.messages, self._state.problem
+            channels, schemas, meta_records, messages, problem, start, end = self._from_scan()
         metadata: dict[str, str] = {}
         for record in meta_records:
             if record.name == METADATA_NAME:
                 metadata.update(record.metadata)
         fallin_topics = [c.topic for c in channels if c.topic.startswith(wire.ROOT + "/")]
         if not metadata and not fallin_topics:
-            if not channels and problem is not None:
-                raise RecordingError(f"{self.path}: truncated before any fallin data: {problem}")
-            if channels:
-                shown = ", ".join(sorted(c.topic for c in channels)[:3])
-                raise RecordingError(f"{self.path}: not a fallin recording: no fallin channels (it has {shown})")
-            raise RecordingError(f"{self.path}: not a fallin recording: no fallin channels and no fallin metadata")
+            raise self._no_fallin_data(channels, problem)
         run = metadata.get("run") or (fallin_topics[0].split("/")[1] if fallin_topics else None)
         return Overview(
             path=self.path,
@@ -242,17 +155,63 @@ class Recording:
             run=run,
         )
 
+    def _from_summary(self, summary):
+        """What a finalized file's summary says: channels, schemas, metadata records, counts and times."""
+        stats = summary.statistics
+        with open(self.path, "rb") as stream:
+            try:
+                meta_records = list(SeekingReader(stream).iter_metadata())
+            except Exception as exc:
+                raise RecordingError(f"{self.path}: damaged metadata: {_describe(exc)}") from None
+        schemas = dict(summary.schemas)
+        channels = [
+            _channel_info(channel, schemas, stats.channel_message_counts.get(channel.id, 0))
+            for channel in summary.channels.values()
+        ]
+        start = stats.message_start_time if stats.message_count else None
+        end = stats.message_end_time if stats.message_count else None
+        return channels, schemas, meta_records, stats.message_count, None, start, end
+
+    def _from_scan(self):
+        """The same, read linearly up to the last readable record."""
+        counts: dict[int, ChannelInfo] = {}
+        start = end = None
+        for channel, message in self.messages():
+            info = counts.get(channel.id)
+            if info is None:
+                info = counts[channel.id] = _channel_info(channel, self._state.schemas)
+            info.count += 1
+            start = message.log_time if start is None else min(start, message.log_time)
+            end = message.log_time if end is None else max(end, message.log_time)
+        for channel in self._state.channels.values():  # channels declared but without messages
+            if channel.id not in counts:
+                counts[channel.id] = _channel_info(channel, self._state.schemas)
+        channels = sorted(counts.values(), key=lambda c: c.id)
+        state = self._state
+        return channels, dict(state.schemas), state.metadata, state.messages, state.problem, start, end
+
+    def _no_fallin_data(self, channels: list[ChannelInfo], problem: str | None) -> RecordingError:
+        if not channels and problem is not None:
+            return RecordingError(f"{self.path}: truncated before any fallin data: {problem}")
+        if channels:
+            shown = ", ".join(sorted(c.topic for c in channels)[:3])
+            return RecordingError(f"{self.path}: not a fallin recording: no fallin channels (it has {shown})")
+        return RecordingError(f"{self.path}: not a fallin recording: no fallin channels and no fallin metadata")
+
+
+def _channel_info(channel: Channel, schemas: dict[int, Schema], count: int = 0) -> ChannelInfo:
+    schema = schemas.get(channel.schema_id)
+    return ChannelInfo(
+        channel.id,
+        channel.topic,
+        channel.message_encoding,
+        schema.name if schema else "",
+        schema.encoding if schema else "",
+        count=count,
+    )
+
 
 def open_recording(path: str | os.PathLike[str]) -> tuple[Recording, Overview]:
     """Open `path` and read its overview; RecordingError for anything that is not a fallin recording."""
     recording = Recording(path)
     return recording, recording.overview()
-
-
-def status_line(overview: Overview) -> str:
-    """'finalized' or 'incomplete (not finalized): N messages readable'."""
-    if overview.finalized and overview.problem is None:
-        return "finalized"
-    if overview.finalized:
-        return f"incomplete (damaged: {overview.problem}): {overview.messages} messages readable"
-    return f"incomplete (not finalized): {overview.messages} messages readable"
