@@ -144,7 +144,9 @@ class Child(subprocess.Popen):
             process_group=group,
             preexec_fn=_die_with_parent if die_with_parent and _PRCTL is not None else None,
         )
-        self.own_group = group is None or group == 0
+        # Signals go to its whole group only when it is alone in a session of its own: the leader of a group that
+        # others join (fallin run's router) is signalled alone, like every member.
+        self.own_group = group is None
         self.streams = {"out": Lines(), "err": Lines(echo_err)}
         self.out, self.err = self.streams["out"].lines, self.streams["err"].lines
         self._pumps = []
@@ -201,7 +203,7 @@ class Child(subprocess.Popen):
                 self.send_signal(sig)
 
     def group_alive(self) -> bool:
-        """Whether anything of the group it leads still runs."""
+        """Whether anything of the group it leads (as the leader of its own session) still runs."""
         try:
             os.killpg(self.pid, 0)
         except ProcessLookupError:
