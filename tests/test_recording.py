@@ -1,6 +1,6 @@
 """The MCAP recorder: `fallin record` as its own process against real publishers, and tools/recording.py.
 
-Every zenoh test runs real processes (a router, the recorder, a publisher: `python -m tools.bench_record publish`,
+Every zenoh test runs real processes (a router, the recorder, a publisher: `python -m tools.bench.record publish`,
 which puts wire-encoded messages of a run with timestamps and CongestionControl.BLOCK) over 127.0.0.1 on free
 ports, and reads the files back with mcap's own reader. Waits are on lines and process exits, never sleeps: the
 publisher ends with a "finished" event, on which the recorder finalizes and exits by itself.
@@ -11,7 +11,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import queue
 import signal
 import subprocess
 import sys
@@ -28,8 +27,13 @@ from zenoh_helpers import REPO_ROOT, Child, expect_line, kill, start_role, stop
 
 from agents import wire
 from agents.wire import Keys, WorldState
-from tools import bench_record, cli, record_cmd, recording, scene
-from tools.recording import Recorder, Recording
+from tools import cli, scene
+from tools.bench import record as bench_record
+from tools.mcap import reader, writer
+from tools.mcap.reader import Recording
+from tools.mcap.recorder import LiveRecorder
+from tools.mcap.writer import Recorder
+from world import scenario as scenarios
 
 TIMEOUT = 30.0
 
@@ -42,29 +46,11 @@ class Merged(Child):
     prints its ready line on stderr)."""
 
     def __init__(self, argv: list[str]) -> None:
-        subprocess.Popen.__init__(
-            self,
-            [sys.executable, *argv],
-            cwd=REPO_ROOT,
-            env=zenoh_helpers._child_env(),
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            start_new_session=True,
-        )
-        self.lines: queue.Queue[str | None] = queue.Queue()
-        self.output: list[str] = []
-        threading.Thread(target=zenoh_helpers._pump, args=(self.stdout, self.lines), daemon=True).start()
+        super().__init__(argv, stderr="merge")
 
-    def rest(self, timeout: float = TIMEOUT) -> list[str]:
+    def rest(self, timeout: float = TIMEOUT) -> list[str]:  # type: ignore[override]
         """Every line up to EOF (the process must be ending)."""
-        while True:
-            line = self.lines.get(timeout=timeout)
-            if line is None:
-                self.lines.put(None)
-                return self.output
-            self.output.append(line)
+        return super().rest("out", timeout)
 
 
 def endpoint(port: int) -> str:
@@ -82,7 +68,7 @@ def start_recorder(port: int, path: Path, run: str, *extra: str) -> Merged:
 
 
 def start_publisher(port: int, run: str, *extra: str) -> Merged:
-    proc = Merged(["-m", "tools.bench_record", "publish", "--run", run, "--connect", endpoint(port), *extra])
+    proc = Merged(["-m", "tools.bench.record", "publish", "--run", run, "--connect", endpoint(port), *extra])
     try:
         expect_line(proc, "ready", TIMEOUT)
     except BaseException:
@@ -188,9 +174,9 @@ def test_recorder_writes_every_message_byte_for_byte(router_port, tmp_path):
     assert all(a.log_time <= b.log_time for a, b in itertools.pairwise(per_channel) if a.channel_id == b.channel_id)
 
     # the derived Foxglove scene, one per world state, protobuf with the schema of Foxglove's SDK
-    scenes = by_topic[recording.scene_topic(run)]
+    scenes = by_topic[writer.scene_topic(run)]
     assert len(scenes) == len(expected[keys.world_state])
-    scene_channel = next(c for c in summary.channels.values() if c.topic == recording.scene_topic(run))
+    scene_channel = next(c for c in summary.channels.values() if c.topic == writer.scene_topic(run))
     scene_schema = summary.schemas[scene_channel.schema_id]
     assert (scene_schema.name, scene_schema.encoding, scene_channel.message_encoding) == (
         "foxglove.SceneUpdate",
@@ -206,7 +192,7 @@ def test_recorder_writes_every_message_byte_for_byte(router_port, tmp_path):
     assert first.entities[0].texts[0].text == "1" and first.entities[0].frame_id == "world"
 
     # the publisher's liveliness token
-    alive = [json.loads(m.data) for m in by_topic[recording.alive_topic(run)]]
+    alive = [json.loads(m.data) for m in by_topic[writer.alive_topic(run)]]
     assert {"key": keys.alive_world, "kind": "put"} in alive
 
     meta = merged_metadata(metadata)
@@ -228,7 +214,7 @@ def test_recorder_writes_every_message_byte_for_byte(router_port, tmp_path):
     counts = {c["topic"]: c["count"] for c in report["channels"]}
     assert {key: counts[key] for key in expected} == sent["counts"]
     encodings = {c["topic"]: c["schema_encoding"] for c in report["channels"]}
-    assert encodings.pop(recording.scene_topic(run)) == "protobuf"
+    assert encodings.pop(writer.scene_topic(run)) == "protobuf"
     assert set(encodings.values()) == {"jsonschema"}
 
 
@@ -256,7 +242,7 @@ def test_signal_finalizes_the_file(router_port, tmp_path, sig):
         if key in expected:  # what arrived before the signal, in order
             assert [m.data for m in got] == expected[key][: len(got)]
     assert merged_metadata(metadata)["ended"] == "stopped"
-    alive = [json.loads(m.data) for m in by_topic[recording.alive_topic(run)]]
+    alive = [json.loads(m.data) for m in by_topic[writer.alive_topic(run)]]
     assert alive[0] == {"key": Keys(run).alive_robot(7), "kind": "put"}  # from the liveliness history
     assert any(line.startswith("recorded ") for line in lines)
     info = fallin("info", str(out))
@@ -335,7 +321,7 @@ class _FakeSample:
 
 def test_a_full_queue_counts_what_it_drops():
     """The zenoh callback never blocks: once the writer's queue is full, samples are counted as missed."""
-    session = record_cmd._Session(recorder=None, keys=Keys("q"), capacity=2, stop=threading.Event())
+    session = LiveRecorder(recorder=None, keys=Keys("q"), capacity=2, stop=threading.Event())
     for i in range(5):
         session.on_sample(_FakeSample("fallin/q/world/state", b"%d" % i))
     assert session.missed == 3 and session.queue.qsize() == 2
@@ -398,7 +384,7 @@ def _small_recording(path: Path, flush_interval: float = 0.5) -> list[tuple[str,
     """A file of 40 ticks of 2-robot traffic plus a key that is no wire channel; returns what went in."""
     run = "unit"
     written = []
-    meta = recording.run_metadata(run, "sim", scenario="paper-a", seed=7, argv=["test"])
+    meta = writer.run_metadata(run, "sim", scenario="paper-a", seed=7, argv=["test"])
     with Recorder(path, run, meta, overwrite=True, flush_interval=flush_interval) as rec:
         tmpl = bench_record.templates(run, 2)
         for tick in range(40):
@@ -411,6 +397,22 @@ def _small_recording(path: Path, flush_interval: float = 0.5) -> list[tuple[str,
     return written
 
 
+@pytest.mark.parametrize("toml", ["", "[body]\nlength = 1.25\nwidth = 0.5\n"], ids=["default", "custom"])
+def test_the_scene_draws_the_scenarios_body(tmp_path, toml):
+    """`fallin sim --record` of a scenario with its own [body]: the Foxglove boxes have that footprint."""
+    scenario_file = tmp_path / "s.toml"
+    scenario_file.write_text('name = "s"\n[random]\ncount = 2\nspacing = 1.0\n' + toml)
+    out = tmp_path / "s.mcap"
+    assert cli.main(["sim", "--scenario", str(scenario_file), "--max-time", "0.2", "--record", str(out)]) in (0, 1)
+    body = scenarios.load(str(scenario_file)).profile.body
+    message = next(m for c, m in Recording(out).messages() if c.topic == writer.scene_topic("sim"))
+    decode = protobuf_decoder("foxglove.SceneUpdate", scene.SCENE_SCHEMA.data)
+    robots = [e for e in decode(message.data).entities if e.id.startswith("robot/")]
+    sizes = {(cube.size.x, cube.size.y) for e in robots for cube in e.cubes}
+    assert sizes == {(body.length, body.width)}
+    assert (body.length == 1.25) == bool(toml)
+
+
 def test_recorder_layout_in_process(tmp_path):
     out = tmp_path / "unit.mcap"
     written = _small_recording(out)
@@ -421,7 +423,7 @@ def test_recorder_layout_in_process(tmp_path):
     assert notes.schema_id == 0  # no wire channel: recorded as it came, without a schema
     assert json.loads(by_topic["fallin/unit/alive"][0].data) == {"key": "fallin/unit/alive/robot/1", "kind": "delete"}
     alive_schema = next(s for s in schemas.values() if s.name == "fallin.alive")
-    assert json.loads(alive_schema.data) == recording.ALIVE_SCHEMA
+    assert json.loads(alive_schema.data) == writer.ALIVE_SCHEMA
     assert merged_metadata(metadata)["seed"] == "7"
     assert all(m.publish_time == m.log_time for ms in by_topic.values() for m in ms)  # none given: the log time
     with pytest.raises(FileExistsError):
@@ -442,12 +444,12 @@ def test_every_truncation_reads_as_a_prefix(tmp_path):
             readable = Recording(cut)
             got = [(c.topic, m.data) for c, m in readable.messages()]
             overview = readable.overview()
-        except recording.RecordingError as exc:  # nothing of a fallin recording left: said in one line
+        except reader.RecordingError as exc:  # nothing of a fallin recording left: said in one line
             assert "\n" not in str(exc)
             continue
         assert got == everything[: len(got)], size
         assert not readable.finalized and readable.incomplete
-        assert recording.status_line(overview) == f"incomplete (not finalized): {len(got)} messages readable"
+        assert reader.status_line(overview) == f"incomplete (not finalized): {len(got)} messages readable"
 
 
 def test_foreign_mcap_is_no_fallin_recording(tmp_path):
@@ -459,7 +461,7 @@ def test_foreign_mcap_is_no_fallin_recording(tmp_path):
         channel = writer.register_channel("/camera", "json", schema)
         writer.add_message(channel, log_time=1, data=b"{}", publish_time=1)
         writer.finish()
-    with pytest.raises(recording.RecordingError, match="no fallin channels"):
+    with pytest.raises(reader.RecordingError, match="no fallin channels"):
         Recording(out).overview()
 
 

@@ -1,7 +1,8 @@
 """The `fallin` command: one entry point, one module per subcommand.
 
-Each subcommand module has `add_arguments(parser)` and `run(args) -> int` (the exit status: 0 success,
-1 the run did not end sorted and converged, 2 bad input).
+Each subcommand module (tools/commands/) has `add_arguments(parser)` and `run(args) -> int` (the exit status:
+0 success, 1 the run did not end sorted and converged). Errors it raises become one line on stderr and exit
+status 2 (bad input) or 1 (a failure) here, and nowhere else (tools/errors.py).
 """
 
 from __future__ import annotations
@@ -11,24 +12,29 @@ import importlib
 import os
 import sys
 
+from tools.errors import exit_status
+
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "sorter": ("tools.sorter_cmd", "integrate the Toda / double-bracket sorter (Eq. 3-4, Fig. 2)"),
-    "sim": ("tools.sim", "run a scenario: world and every controller in one process"),
-    "scenarios": ("tools.scenarios_cmd", "list the built-in scenarios"),
-    "router": ("tools.router", "run the zenoh router every fallin process connects to"),
-    "world": ("tools.world_cmd", "run the world of a distributed run (robots join over zenoh)"),
-    "robot": ("tools.robot_cmd", "run one robot of a distributed run"),
-    "run": ("tools.run", "a whole distributed run: router, world and one process per robot"),
-    "bench-pingpong": ("tools.bench_pingpong", "zenoh round-trip benchmark: router + ping + pong processes"),
-    "record": ("tools.record_cmd", "record a run's zenoh traffic into an MCAP file"),
-    "info": ("tools.info_cmd", "summarize an MCAP recording: channels, counts, rates, metadata"),
-    "replay": ("tools.replay_cmd", "republish an MCAP recording with its original pacing"),
-    "analyze": ("tools.analyze_cmd", "analyze recorded runs: sorted, convergence, paths; the paper's Fig. 4 plots"),
-    "bench-record": ("tools.bench_record", "recorder throughput benchmark: router + recorder + publisher processes"),
-    "view": ("tools.view_cmd", "serve a run live to Foxglove over its WebSocket protocol"),
-    "acl": ("tools.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
-    "conformance": ("tools.conformance_cmd", "check a robot process, in any language, against the wire contract"),
+    "sorter": ("tools.commands.sorter", "integrate the Toda / double-bracket sorter (Eq. 3-4, Fig. 2)"),
+    "sim": ("tools.commands.sim", "run a scenario: world and every controller in one process"),
+    "scenarios": ("tools.commands.scenarios", "list the built-in scenarios"),
+    "router": ("tools.commands.router", "run the zenoh router every fallin process connects to"),
+    "world": ("tools.commands.world", "run the world of a distributed run (robots join over zenoh)"),
+    "robot": ("tools.commands.robot", "run one robot of a distributed run"),
+    "run": ("tools.commands.run", "a whole distributed run: router, world and one process per robot"),
+    "bench-pingpong": ("tools.bench.pingpong", "zenoh round-trip benchmark: router + ping + pong processes"),
+    "record": ("tools.commands.record", "record a run's zenoh traffic into an MCAP file"),
+    "info": ("tools.commands.info", "summarize an MCAP recording: channels, counts, rates, metadata"),
+    "replay": ("tools.commands.replay", "republish an MCAP recording with its original pacing"),
+    "analyze": (
+        "tools.commands.analyze",
+        "analyze recorded runs: sorted, convergence, paths; the paper's Fig. 4 plots",
+    ),
+    "bench-record": ("tools.bench.record", "recorder throughput benchmark: router + recorder + publisher processes"),
+    "view": ("tools.commands.view", "serve a run live to Foxglove over its WebSocket protocol"),
+    "acl": ("tools.commands.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
+    "conformance": ("tools.commands.conformance", "check a robot process, in any language, against the wire contract"),
 }
 
 
@@ -55,6 +61,7 @@ def build_parser(chosen: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; the one place where an error becomes a line on stderr and exit status 2 or 1."""
     argv = sys.argv[1:] if argv is None else argv
     chosen = next((arg for arg in argv if not arg.startswith("-")), None)
     args = build_parser(chosen).parse_args(argv)
@@ -66,6 +73,13 @@ def main(argv: list[str] | None = None) -> int:
         # The reader went away (`fallin ... | head`): stop quietly, as the Python docs advise.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    except Exception as error:
+        status = exit_status(error)
+        if status is None:
+            raise
+        sys.stderr.write(f"fallin {args.command}: {error}\n")
+        sys.stderr.flush()
+        return status
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Zenoh round-trip benchmark between two processes through a fallin router.
 
-    python -m tools.bench_pingpong --count 2000
+    python -m tools.bench.pingpong --count 2000
 
 starts a router on a free 127.0.0.1 port, a `pong` process that echoes every sample it gets on
 fallin/bench/ping to fallin/bench/pong, and a `ping` process that sends one sample at a time and times the
@@ -10,8 +10,8 @@ microseconds for a small (~200 B) and a ~4 KiB payload, with and without zenoh's
 
 The roles also run on their own against any router, e.g. on two machines:
 
-    python -m tools.bench_pingpong --role pong --connect tcp/ROUTER:7447
-    python -m tools.bench_pingpong --role ping --connect tcp/ROUTER:7447 --count 5000
+    python -m tools.bench.pingpong --role pong --connect tcp/ROUTER:7447
+    python -m tools.bench.pingpong --role ping --connect tcp/ROUTER:7447 --count 5000
 
 Exit status: 0 measured, 1 a process failed or a reply timed out, 2 bad arguments.
 """
@@ -19,14 +19,11 @@ Exit status: 0 measured, 1 a process failed or a reply timed out, 2 bad argument
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib.metadata
 import json
-import os
 import queue
 import signal
 import statistics
-import subprocess
 import sys
 import threading
 import time
@@ -35,7 +32,8 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from agents.wire import Keys, Relative
-from tools.children import expect, spawn, stop_group
+from tools.procs import Child
+from tools.terminal import table
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -65,6 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--express", choices=("both", "off", "on"), default="both", help="zenoh express flag per row (default both)"
     )
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     parser.add_argument("--json-lines", action="store_true", help=argparse.SUPPRESS)  # ping -> orchestrator
     add_zenoh_arguments(parser)
 
@@ -98,12 +97,7 @@ def format_table(rows: Sequence[dict]) -> str:
         )
         for row in rows
     ]
-    widths = [max(len(cell) for cell in column) for column in zip(headers, *body, strict=True)]
-    lines = [
-        "  ".join(cell.rjust(width) for cell, width in zip(line, widths, strict=True)) for line in [headers, *body]
-    ]
-    lines.insert(1, "  ".join("-" * width for width in widths))
-    return "\n".join(lines)
+    return table(headers, body)
 
 
 # --- the roles -----------------------------------------------------------------------------------------------
@@ -209,22 +203,20 @@ def _orchestrate(args: argparse.Namespace) -> int:
     """Router, pong, ping: each a subprocess in its own process group. SIGINT/SIGTERM here is forwarded to them
     (and ends the run), so an interrupted benchmark leaves nothing behind either."""
     with stop_on_signals() as stop:
-        started: list[tuple[str, subprocess.Popen]] = []
+        started: list[tuple[str, Child]] = []
         lock = threading.Lock()
 
         def forward() -> None:  # on a signal (or at the end), SIGINT every child still running
             stop.wait()
             with lock:
                 for _, proc in started:
-                    if proc.poll() is None:
-                        with contextlib.suppress(ProcessLookupError):
-                            os.killpg(proc.pid, signal.SIGINT)
+                    proc.send(signal.SIGINT)
 
-        def start(name: str, argv: list[str]) -> subprocess.Popen:
+        def start(name: str, argv: list[str]) -> Child:
             with lock:
                 if stop.is_set():
                     raise InterruptedError
-                proc = spawn(argv)
+                proc = Child(argv)
                 started.append((name, proc))
                 return proc
 
@@ -243,7 +235,7 @@ def _orchestrate(args: argparse.Namespace) -> int:
             forwarder.join()
             started.extend(started_now)
             for name, proc in reversed(started):  # ping, pong, then the router
-                code = stop_group(proc)
+                code, _ = proc.stop()
                 if code != 0 and not interrupted:
                     print(f"bench: {name} exited with status {code}", file=sys.stderr)
                     status = 1
@@ -253,30 +245,31 @@ def _orchestrate(args: argparse.Namespace) -> int:
         return status
 
 
-def _measure(args: argparse.Namespace, start: Callable[[str, list[str]], subprocess.Popen]) -> int:
+def _measure(args: argparse.Namespace, start: Callable[[str, list[str]], Child]) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = start("router", ["-m", "tools.router", "--listen", endpoint])
-    if expect(router, "ready", READY_TIMEOUT)[0] is None:
+    router = start("router", ["-m", "tools.commands.router", "--listen", endpoint])
+    if not router.ready(timeout=READY_TIMEOUT):
         print("bench: the router did not start", file=sys.stderr)
         return 1
-    pong = start("pong", ["-m", "tools.bench_pingpong", "--role", "pong", "--connect", endpoint])
-    if expect(pong, "ready", READY_TIMEOUT)[0] is None:
+    pong = start("pong", ["-m", "tools.bench.pingpong", "--role", "pong", "--connect", endpoint])
+    if not pong.ready(timeout=READY_TIMEOUT):
         print("bench: the pong process did not start", file=sys.stderr)
         return 1
     passed = ["--count", str(args.count), "--warmup", str(args.warmup), "--sizes", args.sizes]
     passed += ["--express", args.express, "--json-lines"]
-    ping = start("ping", ["-m", "tools.bench_pingpong", "--role", "ping", "--connect", endpoint, *passed])
+    ping = start("ping", ["-m", "tools.bench.pingpong", "--role", "ping", "--connect", endpoint, *passed])
     print(f"measuring: router pid {router.pid}, pong pid {pong.pid}, ping pid {ping.pid}", flush=True)
-    first, lines = expect(ping, "result ", READY_TIMEOUT + REPLY_TIMEOUT)
-    results = [first] if first else []
-    while first is not None and (line := lines.get()) is not None:  # ping's own timeouts bound this
-        if line.startswith("result "):
-            results.append(line)
+    first = ping.wait_for("^result ", timeout=READY_TIMEOUT + REPLY_TIMEOUT)
+    # ping's own timeouts bound the wait for the rest
+    results = [line for line in ping.rest(timeout=None) if line.startswith("result ")] if first else []
     ping_status = ping.wait()
     if ping_status != 0 or not results:
         print(f"bench: the ping process failed (status {ping_status})", file=sys.stderr)
         return 1
     rows = [json.loads(line.removeprefix("result ")) for line in results]
+    if args.json:
+        print(json.dumps({"zenoh": _zenoh_version(), "count": args.count, "warmup": args.warmup, "rows": rows}))
+        return 0
     print(
         f"zenoh {_zenoh_version()}: round trip ping -> router -> pong -> router -> ping over 127.0.0.1, "
         f"{args.count} timed after {args.warmup} warm-up per row"
@@ -310,7 +303,7 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m tools.bench_pingpong",
+        prog="python -m tools.bench.pingpong",
         description=(__doc__ or "").strip(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -1,29 +1,11 @@
-"""Analyze recorded runs (from `fallin record` or `fallin sim --record`), and draw the paper's Fig. 4 graphs.
-
-    fallin analyze FILE.mcap [FILE2.mcap] [--plot OUT.png] [--json]
-
-From the world-state channel (ground truth) and the robots' status channels it reports: whether the robots
-ended sorted; the convergence time (taken from the "finished" event's summary when the file has one, else
-recomputed with world.monitor's ConvergenceMonitor and the scenario's convergence parameters); how far the
-final set of x positions is from the initial set (the largest difference after sorting both); collisions;
-the closest approach (centre to centre) between two robots; and per robot its path length, the time it spent in
-each controller state (from its status messages) and how many observations, commands and statuses it had.
-
---plot draws Fig. 4's pair of graphs for a run: x against t, and y against x with disks at the ends of the
-trajectories. With two files the two runs stand side by side, as Fig. 4 sets the ideal run beside the lifelike
-one (FILE on the left, FILE2 on the right). The PNG is PLOT_WIDTH x PLOT_HEIGHT pixels per run.
-
-A truncated file (its recorder was killed) is analyzed as far as it reads and said to be "incomplete".
-Exit status: 0 every run ended sorted and converged, 1 some did not, 2 a bad file or argument.
-"""
+"""The analysis behind `fallin analyze`: a recording's world states, events and statuses read back into a
+report (sorted?, convergence, the x set, contacts, per robot its path and time per controller state), its text,
+and the paper's Fig. 4 graphs (see tools/commands/analyze.py)."""
 
 from __future__ import annotations
 
-import argparse
 import itertools
-import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,7 +14,7 @@ import numpy as np
 
 from agents import wire
 from agents.wire import Event, Keys, Status, WireError, WorldState
-from tools.recording import Overview, Recording, RecordingError, status_line
+from tools.mcap.reader import Overview, Recording, RecordingError, status_line
 from world.monitor import ConvergenceMonitor, RunSummary, is_sorted, position_set_error
 from world.scenario import ConvergenceParams
 
@@ -40,12 +22,6 @@ PLOT_WIDTH = 1000
 """Pixels per run (two graphs) across."""
 PLOT_HEIGHT = 420
 PLOT_DPI = 100
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("files", nargs="+", metavar="FILE.mcap", help="one recording, or two to set side by side")
-    parser.add_argument("--plot", metavar="OUT.png", help="draw Fig. 4's x(t) and y(x) graphs into a PNG file")
-    parser.add_argument("--json", action="store_true", help="print the analysis as JSON")
 
 
 @dataclass
@@ -156,37 +132,34 @@ def _finished_summary(data: RunData) -> RunSummary | None:
         return None
 
 
-def analyze(data: RunData) -> dict[str, Any]:
-    meta = data.overview.metadata
-    states = data.states
-    final = states[-1]
-    ids = data.ids
-    summary = _finished_summary(data)
+def _convergence(data: RunData, summary: RunSummary | None) -> tuple[float | None, bool, str]:
+    """(convergence time, converged, where from): the "finished" summary's, else recomputed from the states."""
     if summary is not None:
-        convergence_time, converged, source = summary.convergence_time, summary.converged, "finished"
-    else:
-        monitor = ConvergenceMonitor(_convergence_params(meta))
-        for state in states:
-            monitor.update(state)
-        convergence_time, converged, source = monitor.converged_at, monitor.converged_at is not None, "recomputed"
+        return summary.convergence_time, summary.converged, "finished"
+    monitor = ConvergenceMonitor(_convergence_params(data.overview.metadata))
+    for state in data.states:
+        monitor.update(state)
+    return monitor.converged_at, monitor.converged_at is not None, "recomputed"
 
-    steps = np.linalg.norm(np.diff(data.xy, axis=0), axis=2)
-    path_length = np.nansum(steps, axis=0) if len(states) > 1 else np.zeros(len(ids))
-    closest = closest_approach(data.xy)
 
-    # Where each robot started: the finished summary knows exactly (a world server publishes no state before its
-    # first tick); otherwise where the recording first shows it.
+def _starts(data: RunData, summary: RunSummary | None) -> dict[int, tuple[float, float]]:
+    """Where each robot started: the finished summary knows exactly (a world server publishes no state before its
+    first tick); otherwise where the recording first shows it."""
     start = {r.id: (r.x0, r.y0) for r in summary.robots} if summary is not None else {}
-    for state in states:
+    for state in data.states:
         for r in state.robots:
             start.setdefault(r.id, (r.x, r.y))
-    end = {r.id: r for r in final.robots}
-    common = [i for i in ids if i in end]
-    set_error = position_set_error((start[i][0] for i in common), (end[i].x for i in common))
+    return start
 
-    period = _tick_period(states, meta)
+
+def _robot_rows(data: RunData, start: dict[int, tuple[float, float]]) -> list[dict[str, Any]]:
+    """Per robot: start and end, path length, time in each controller state, message counts."""
+    steps = np.linalg.norm(np.diff(data.xy, axis=0), axis=2)
+    path_length = np.nansum(steps, axis=0) if len(data.states) > 1 else np.zeros(len(data.ids))
+    period = _tick_period(data.states, data.overview.metadata)
+    end = {r.id: r for r in data.states[-1].robots}
     robots = []
-    for i, robot_id in enumerate(ids):
+    for i, robot_id in enumerate(data.ids):
         time_in: dict[str, float] = {}
         reports = sorted(data.statuses.get(robot_id, []), key=lambda s: s.tick)
         for k, report in enumerate(reports):
@@ -205,6 +178,20 @@ def analyze(data: RunData) -> dict[str, Any]:
                 "messages": data.messages.get(robot_id, {"obs": 0, "cmd": 0, "status": 0}),
             }
         )
+    return robots
+
+
+def analyze(data: RunData) -> dict[str, Any]:
+    """The analysis of one run (what `fallin analyze --json` prints per file)."""
+    meta = data.overview.metadata
+    final = data.states[-1]
+    summary = _finished_summary(data)
+    convergence_time, converged, source = _convergence(data, summary)
+    closest = closest_approach(data.xy)
+    start = _starts(data, summary)
+    end = {r.id: r for r in final.robots}
+    common = [i for i in data.ids if i in end]
+    set_error = position_set_error((start[i][0] for i in common), (end[i].x for i in common))
     return {
         "file": str(data.path),
         "status": status_line(_status_overview(data)),
@@ -213,19 +200,19 @@ def analyze(data: RunData) -> dict[str, Any]:
         "scenario": meta.get("scenario") or (summary.scenario if summary else None),
         "profile": meta.get("profile") or (summary.profile if summary else None),
         "seed": meta.get("seed") or (summary.seed if summary else None),
-        "n": len(ids),
+        "n": len(data.ids),
         "sorted": is_sorted(final),
         "converged": converged,
         "convergence_time": convergence_time,
         "convergence_source": source,
         "sim_time": final.t,
         "ticks": final.tick,
-        "states": len(states),
+        "states": len(data.states),
         "collisions": final.collisions,
         "closest_approach": closest if math.isfinite(closest) else None,
         "position_set_error": set_error,
         "bad_messages": data.bad,
-        "robots": robots,
+        "robots": _robot_rows(data, start),
     }
 
 
@@ -305,31 +292,3 @@ def plot(runs: list[tuple[RunData, dict[str, Any]]], out: str | Path) -> None:
         fig.savefig(out, dpi=PLOT_DPI, format="png")
     finally:
         plt.close(fig)
-
-
-def run(args: argparse.Namespace) -> int:
-    if len(args.files) > 2:
-        print("fallin analyze: give one recording, or two to set side by side", file=sys.stderr)
-        return 2
-    runs = []
-    for path in args.files:
-        try:
-            data = load(path)
-        except RecordingError as exc:
-            print(f"fallin analyze: {exc}", file=sys.stderr)
-            return 2
-        runs.append((data, analyze(data)))
-    if args.plot:
-        try:
-            plot(runs, args.plot)
-        except (OSError, ValueError) as exc:
-            print(f"fallin analyze: cannot write the plot {args.plot}: {exc}", file=sys.stderr)
-            return 2
-    reports = [report for _, report in runs]
-    if args.json:
-        print(json.dumps({"runs": reports, "plot": args.plot}))
-    else:
-        print("\n\n".join(format_text(report) for report in reports))
-        if args.plot:
-            print(f"\nplot      {args.plot}")
-    return 0 if all(r["sorted"] and r["converged"] for r in reports) else 1

@@ -1,0 +1,217 @@
+"""Reading fallin's MCAP files: `Recording`, used by `fallin info`, `fallin replay` and `fallin analyze` (the
+layout is in tools/mcap/writer.py). A file without summary (a recorder killed with SIGKILL) is read linearly up
+to its last readable record and reported as incomplete."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+from mcap.exceptions import EndOfFile
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from agents import wire
+from tools.mcap.overview import ChannelInfo, Overview, status_line
+from tools.mcap.writer import MAGIC, METADATA_NAME, WALL_CLOCK, RecordingError
+
+__all__ = ["ChannelInfo", "Overview", "Recording", "RecordingError", "open_recording", "status_line"]
+
+
+@dataclass
+class _ScanState:
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: list[Metadata] = field(default_factory=list)
+    messages: int = 0
+    footer: bool = False
+    problem: str | None = None
+    done: bool = False
+
+
+def _describe(exc: BaseException) -> str:
+    if isinstance(exc, EndOfFile):
+        return "the file ends inside a record, truncated"
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+class Recording:
+    """An MCAP file opened for reading. Raises RecordingError when it is no MCAP file at all (missing, a
+    directory, unreadable, empty, wrong magic). `finalized` tells whether it ends with a summary and footer.
+    `messages()` reads linearly, in file order (which is receipt order), up to the first unreadable record; then
+    `incomplete` and `problem` say what stopped it."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        if not self.path.exists():
+            raise RecordingError(f"{self.path}: no such file")
+        if self.path.is_dir():
+            raise RecordingError(f"{self.path}: is a directory, not an MCAP file")
+        try:
+            with open(self.path, "rb") as stream:
+                head = stream.read(len(MAGIC))
+                self.size = os.fstat(stream.fileno()).st_size
+                self.finalized, self._summary = self._read_summary(stream)
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
+        if not head:
+            raise RecordingError(f"{self.path}: empty file, not an MCAP recording")
+        if head != MAGIC:
+            what = "too short to be" if len(head) < len(MAGIC) else "not"
+            raise RecordingError(f"{self.path}: {what} an MCAP file (no MCAP magic at the start)")
+        self._state = _ScanState()
+
+    def _read_summary(self, stream: BinaryIO):
+        """(finalized, summary or None): finalized when the file ends with a valid footer and magic."""
+        try:
+            stream.seek(-len(MAGIC), os.SEEK_END)
+            if stream.read(len(MAGIC)) != MAGIC:
+                return False, None
+            stream.seek(0)
+            reader = SeekingReader(stream, record_size_limit=self.size + 1)
+            return True, reader.get_summary()
+        except Exception:  # any damage at the end: not finalized
+            return False, None
+
+    @property
+    def incomplete(self) -> bool:
+        """After a full `messages()` pass: the file was not finalized or could not be read to its end."""
+        return not self.finalized or self._state.problem is not None
+
+    @property
+    def problem(self) -> str | None:
+        return self._state.problem
+
+    def messages(self, topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
+        """(channel, message) in file order; stops quietly at the first damaged or truncated record."""
+        state = self._state = _ScanState()
+        try:
+            stream = open(self.path, "rb")  # noqa: SIM115 - closed below
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
+        with stream:
+            records = StreamReader(stream, record_size_limit=max(self.size, 1)).records
+            while True:
+                try:
+                    record = next(records)
+                except StopIteration:
+                    break
+                except Exception as exc:  # truncated or damaged: what came before stands
+                    state.problem = _describe(exc)
+                    break
+                if isinstance(record, Message):
+                    channel = state.channels.get(record.channel_id)
+                    if channel is None:
+                        state.problem = f"message on unknown channel {record.channel_id}"
+                        break
+                    state.messages += 1
+                    if topics is None or channel.topic in topics:
+                        yield channel, record
+                elif isinstance(record, Channel):
+                    state.channels[record.id] = record
+                elif isinstance(record, Schema):
+                    state.schemas[record.id] = record
+                elif isinstance(record, Metadata):
+                    state.metadata.append(record)
+                elif isinstance(record, Footer):
+                    state.footer = True
+        if self.finalized and not state.footer and state.problem is None:
+            state.problem = "no footer reached"
+        state.done = True
+
+    def overview(self) -> Overview:
+        """Channels, counts, times, schemas and metadata. A finalized file answers from its summary; another
+        is scanned to its last readable record. Raises RecordingError if it is no fallin recording."""
+        summary = self._summary
+        if self.finalized and summary is not None and summary.statistics is not None:
+            channels, schemas, meta_records, messages, problem, start, end = self._from_summary(summary)
+        else:
+            channels, schemas, meta_records, messages, problem, start, end = self._from_scan()
+        metadata: dict[str, str] = {}
+        for record in meta_records:
+            if record.name == METADATA_NAME:
+                metadata.update(record.metadata)
+        fallin_topics = [c.topic for c in channels if c.topic.startswith(wire.ROOT + "/")]
+        if not metadata and not fallin_topics:
+            raise self._no_fallin_data(channels, problem)
+        run = metadata.get("run") or (fallin_topics[0].split("/")[1] if fallin_topics else None)
+        return Overview(
+            path=self.path,
+            size=self.size,
+            finalized=self.finalized,
+            problem=problem,
+            messages=messages,
+            start=start,
+            end=end,
+            channels=sorted(channels, key=lambda c: c.topic),
+            schemas=[schemas[k] for k in sorted(schemas)],
+            metadata=metadata,
+            clock=metadata.get("clock", WALL_CLOCK),
+            run=run,
+        )
+
+    def _from_summary(self, summary):
+        """What a finalized file's summary says: channels, schemas, metadata records, counts and times."""
+        stats = summary.statistics
+        with open(self.path, "rb") as stream:
+            try:
+                meta_records = list(SeekingReader(stream).iter_metadata())
+            except Exception as exc:
+                raise RecordingError(f"{self.path}: damaged metadata: {_describe(exc)}") from None
+        schemas = dict(summary.schemas)
+        channels = [
+            _channel_info(channel, schemas, stats.channel_message_counts.get(channel.id, 0))
+            for channel in summary.channels.values()
+        ]
+        start = stats.message_start_time if stats.message_count else None
+        end = stats.message_end_time if stats.message_count else None
+        return channels, schemas, meta_records, stats.message_count, None, start, end
+
+    def _from_scan(self):
+        """The same, read linearly up to the last readable record."""
+        counts: dict[int, ChannelInfo] = {}
+        start = end = None
+        for channel, message in self.messages():
+            info = counts.get(channel.id)
+            if info is None:
+                info = counts[channel.id] = _channel_info(channel, self._state.schemas)
+            info.count += 1
+            start = message.log_time if start is None else min(start, message.log_time)
+            end = message.log_time if end is None else max(end, message.log_time)
+        for channel in self._state.channels.values():  # channels declared but without messages
+            if channel.id not in counts:
+                counts[channel.id] = _channel_info(channel, self._state.schemas)
+        channels = sorted(counts.values(), key=lambda c: c.id)
+        state = self._state
+        return channels, dict(state.schemas), state.metadata, state.messages, state.problem, start, end
+
+    def _no_fallin_data(self, channels: list[ChannelInfo], problem: str | None) -> RecordingError:
+        if not channels and problem is not None:
+            return RecordingError(f"{self.path}: truncated before any fallin data: {problem}")
+        if channels:
+            shown = ", ".join(sorted(c.topic for c in channels)[:3])
+            return RecordingError(f"{self.path}: not a fallin recording: no fallin channels (it has {shown})")
+        return RecordingError(f"{self.path}: not a fallin recording: no fallin channels and no fallin metadata")
+
+
+def _channel_info(channel: Channel, schemas: dict[int, Schema], count: int = 0) -> ChannelInfo:
+    schema = schemas.get(channel.schema_id)
+    return ChannelInfo(
+        channel.id,
+        channel.topic,
+        channel.message_encoding,
+        schema.name if schema else "",
+        schema.encoding if schema else "",
+        count=count,
+    )
+
+
+def open_recording(path: str | os.PathLike[str]) -> tuple[Recording, Overview]:
+    """Open `path` and read its overview; RecordingError for anything that is not a fallin recording."""
+    recording = Recording(path)
+    return recording, recording.overview()
