@@ -23,7 +23,7 @@ def conformance(*argv: str) -> tuple[int, list[str]]:
         status = proc.wait(timeout=CHECK_TIMEOUT)
     finally:
         stop(proc)  # nothing of its group (the robot) is left
-    return status, list(iter(proc.lines.get, None))  # the reader thread ends the lines with None at EOF
+    return status, proc.rest("out")
 
 
 def failed(lines: list[str]) -> dict[str, str]:

@@ -1,4 +1,4 @@
-"""The Brockett sorter (agents/sorter.py) and the `fallin sorter` subcommand (tools/sorter_cmd.py)."""
+"""The Brockett sorter (agents/sorter.py) and the `fallin sorter` subcommand (tools/commands/sorter.py)."""
 
 from __future__ import annotations
 

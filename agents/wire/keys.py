@@ -44,7 +44,9 @@ class Relative:
     ALIVE_WORLD = "alive/world"
     ALIVE_ALL = "alive/**"
     SCENE = "foxglove/scene"
-    """The recorder's Foxglove scene channel (no zenoh traffic)."""
+    """The Foxglove scene channel of a recording and of the live view (no zenoh traffic)."""
+    LOG = "foxglove/log"
+    """The live view's Foxglove log channel (no zenoh traffic)."""
     ALIVE = "alive"
     """The recorder's channel of liveliness changes (no zenoh traffic)."""
     PING = "ping"
@@ -162,6 +164,11 @@ class Keys:
     def scene(self) -> str:
         """The recording's Foxglove scene topic."""
         return self.absolute(Relative.SCENE)
+
+    @property
+    def foxglove_log(self) -> str:
+        """The live view's Foxglove log topic."""
+        return self.absolute(Relative.LOG)
 
     @property
     def alive_channel(self) -> str:

@@ -12,7 +12,6 @@ import zenoh
 from agents import wire
 from agents.wire import Event, Keys, WireError
 from tools.mcap.writer import Recorder
-from world.monitor import RunSummary
 
 _SAMPLE, _ALIVE, _END = 0, 1, 2
 
@@ -111,11 +110,9 @@ class LiveRecorder:
 def _learnt(summary: dict | None, metadata: dict[str, str]) -> dict[str, str]:
     """What the run's "finished" summary adds to the metadata (scenario, seed, profile): only what the command
     line left empty."""
-    try:
-        known = RunSummary.from_dict(summary) if summary else None
-    except ValueError:  # not a whole summary: nothing learnt
-        return {}
-    if known is None:
-        return {}
-    values = {"scenario": known.scenario, "seed": known.seed, "profile": known.profile}
-    return {key: str(value) for key, value in values.items() if not metadata.get(key)}
+    summary = summary if isinstance(summary, dict) else {}
+    return {
+        key: str(summary[key])
+        for key in ("scenario", "seed", "profile")
+        if isinstance(summary.get(key), str | int) and not metadata.get(key)
+    }
