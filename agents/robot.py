@@ -26,6 +26,7 @@ from typing import TextIO
 import zenoh
 
 from agents import controller
+from agents.claims import parse_refusal
 from agents.wire import ClaimReply, ClaimRequest, Event, Keys, Observation, WireError, decode, encode
 
 WORLD_GRACE = 3.0
@@ -38,7 +39,12 @@ LOG_INTERVAL = 1.0
 
 
 class ClaimError(RuntimeError):
-    """The claim failed: the world refused it, or no world answered in time. The message says which."""
+    """The claim failed: the world refused it (`reason`, one of `agents.claims.REFUSALS`, or None for a refusal
+    without one), or no world answered in time (`reason` None). The message says which."""
+
+    def __init__(self, message: str, reason: str | None = None) -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 def claim(session: zenoh.Session, keys: Keys, robot: int | None, timeout: float, stop: threading.Event) -> ClaimReply:
@@ -67,8 +73,8 @@ def claim(session: zenoh.Session, keys: Keys, robot: int | None, timeout: float,
                     if granted.run != keys.run or (robot is not None and granted.robot != robot):
                         raise ClaimError(f"the world of run {keys.run!r} granted {granted}, not what was asked")
                     return granted
-                message = reply.err.payload.to_bytes().decode("utf-8", "replace") if reply.err else "?"
-                raise ClaimError(f"the world refused the claim: {message}")
+                reason, message = parse_refusal(reply.err.payload.to_bytes()) if reply.err else (None, "?")
+                raise ClaimError(f"the world refused the claim: {message}", reason)
             stop.wait(min(CLAIM_RETRY, max(deadline - time.monotonic(), 0)))  # matched but no reply yet: retry
     finally:
         listener.undeclare()

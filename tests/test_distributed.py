@@ -367,14 +367,25 @@ def test_lockstep_equals_fallin_sim_float_for_float(processes, name, profile, n,
     assert report["closest_approach"] == expected["closest_approach"]
 
 
-def test_identical_replicas_claim_distinct_ids_and_sort(processes):
+def test_identical_replicas_claim_distinct_ids_and_sort(processes, tmp_path):
+    """Replicas as compose runs them (--id-file): each claims its own id, one that remembers id 4 from an earlier
+    start gets it back, and a surplus replica, refused because the run is full, exits 0 instead of failing."""
     case = converging("lifelike", 4)
     router, endpoint = processes.router()
     world = processes.start("world", *case.args(), "--run", "replicas", "--connect", endpoint, "--json")
     world.expect(r"waiting for robots 1, 2, 3, 4")
-    robots = [processes.start("robot", "--run", "replicas", "--connect", endpoint) for _ in range(case.n)]
-    claimed = {int(robot.expect(r"^robot (\d+) ready").group(1)) for robot in robots}
-    assert claimed == {1, 2, 3, 4}
+    id_files = [tmp_path / f"replica-{index}.id" for index in range(case.n + 1)]
+    id_files[0].write_text("replicas 4\n", encoding="utf-8")
+    id_files[1].write_text("another-run 1\n", encoding="utf-8")
+    argv = ("robot", "--run", "replicas", "--connect", endpoint, "--id-file")
+    robots = [processes.start(*argv, str(path)) for path in id_files[: case.n]]
+    claimed = [int(robot.expect(r"^robot (\d+) ready").group(1)) for robot in robots]
+    assert claimed[0] == 4 and sorted(claimed) == [1, 2, 3, 4]
+    assert [path.read_text(encoding="utf-8") for path in id_files[: case.n]] == [f"replicas {i}\n" for i in claimed]
+    surplus = processes.start(*argv, str(id_files[-1]))
+    assert surplus.finish(TIMEOUT) == 0, surplus.err
+    assert "full: run replicas has no free robot id" in "\n".join(surplus.err)
+    assert not id_files[-1].exists()
     assert world.finish() == 0, world.err[-20:]
     report = world.summary()
     assert report["sorted"] and report["converged"]

@@ -4,7 +4,8 @@ One `WorldServer` owns a `World` and a zenoh session. It declares, under the run
 
 * the liveliness token `alive_world`, so robots notice when the world goes away;
 * the queryable `world_claim`: a `ClaimRequest` gets a `ClaimReply` (an id, the run's seed and the controller
-  parameters), or an error reply naming the problem (an id the scenario does not have, no free id);
+  parameters), or an error reply `<reason>: <detail>` (`agents.claims`: an id the scenario does not have, no
+  free id, the run finishing);
 * a liveliness subscriber on `alive_robots` (with history): robots come and go;
 * a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad).
 
@@ -41,6 +42,7 @@ from typing import Any, TextIO
 
 import zenoh
 
+from agents.claims import BAD_REQUEST, FINISHING, FULL, UNKNOWN_ROBOT, refusal
 from agents.wire import (
     ClaimReply,
     ClaimRequest,
@@ -197,18 +199,21 @@ class WorldServer:
             try:
                 request = decode(query.payload.to_bytes(), ClaimRequest) if query.payload is not None else None
             except WireError as error:
-                query.reply_err(f"run {self.keys.run}: bad claim request: {error}".encode())
+                query.reply_err(refusal(BAD_REQUEST, f"run {self.keys.run}: bad claim request: {error}"))
                 return
             wanted = request.robot if request is not None else None
             now = time.monotonic()
             with self._cond:
                 if self._closing:
-                    query.reply_err(f"run {self.keys.run} is finishing".encode())
+                    query.reply_err(refusal(FINISHING, f"run {self.keys.run} is finishing"))
                     return
                 if wanted is not None:
                     if wanted not in self._idset:
                         query.reply_err(
-                            f"run {self.keys.run} has no robot {wanted}; its robots are {_ids_text(self.ids)}".encode()
+                            refusal(
+                                UNKNOWN_ROBOT,
+                                f"run {self.keys.run} has no robot {wanted}; its robots are {_ids_text(self.ids)}",
+                            )
                         )
                         return
                     granted = wanted
@@ -220,8 +225,11 @@ class WorldServer:
                     ]
                     if not free:
                         query.reply_err(
-                            f"run {self.keys.run} has no free robot id: robots {_ids_text(self.ids)} are all alive "
-                            f"or were claimed in the last {CLAIM_HOLD:g} s".encode()
+                            refusal(
+                                FULL,
+                                f"run {self.keys.run} has no free robot id: robots {_ids_text(self.ids)} are all alive "
+                                f"or were claimed in the last {CLAIM_HOLD:g} s",
+                            )
                         )
                         return
                     granted = free[0]
