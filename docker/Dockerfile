@@ -1,10 +1,17 @@
 # One image for every fallin role: router, world, recorder and robot (and the tools: info, analyze, acl, ...).
 #
-#   docker build -f docker/Dockerfile -t fallin .        # the build context is the repository root
-#   docker run --rm fallin scenarios                     # ENTRYPOINT is `fallin`: the arguments are its subcommand
+#   docker build -f docker/Dockerfile -t fallin:local .                 # the build context is the repository root
+#   docker build -f docker/Dockerfile --build-arg BASE_IMAGE=fallin-base:bookworm -t fallin:local .
+#   docker run --rm fallin:local scenarios    # ENTRYPOINT is `fallin`: the arguments are its subcommand
 #
-# docker/compose.yaml builds and runs it (see the README's "Docker" section).
-FROM python:3.11-slim
+# docker/compose.yaml builds it once (the router service) and runs it (see the README's "Docker" section).
+#
+# BASE_IMAGE is any image that provides: Python >= 3.11 as `python` on PATH (the router's healthcheck runs it),
+# a `pip` on PATH that may install (a venv first on PATH, not a PEP 668 "externally managed" system Python), CA
+# certificates that let pip reach its index through this network, and `useradd`. python:3.11-slim does; where it
+# cannot be pulled, docker/swarm_check.py makes one with debootstrap.
+ARG BASE_IMAGE=python:3.11-slim
+FROM ${BASE_IMAGE}
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
@@ -12,13 +19,17 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
 # Only what the package needs: pyproject.toml, the README it names as its readme, and the three packages
-# (their data files, scenarios/*.toml and schemas/*.json, come along as package data).
+# (their data files, scenarios/*.toml and schemas/*.json, come along as package data). Every dependency, and the
+# setuptools that builds the project, at the version docker/constraints.txt pins.
+# The pinned dependencies are a layer of their own, so that a change to fallin's code rebuilds only the last one.
 WORKDIR /src
+COPY docker/constraints.txt /etc/fallin-constraints.txt
+RUN pip install -r /etc/fallin-constraints.txt
 COPY pyproject.toml README.md ./
 COPY agents ./agents
 COPY world ./world
 COPY tools ./tools
-RUN pip install . && rm -rf /src
+RUN PIP_CONSTRAINT=/etc/fallin-constraints.txt pip install . && rm -rf /src
 
 # A user without privileges runs every role. /data is where the recorder writes (compose mounts a volume there; a
 # fresh named volume takes this directory's owner), /etc/fallin where zenoh configs are mounted read-only.

@@ -1,7 +1,8 @@
 """docker/compose.yaml, docker/.env and docker/Dockerfile, checked without Docker: the compose file parses, has the
 four services, every service's command (after ${VAR} substitution from .env) is a valid `fallin` invocation, the
-robot replicas carry no id, the start order rests on healthchecks, and the image runs as a non-root user with
-ENTRYPOINT fallin.
+robot replicas carry no id, the start order rests on healthchecks, the image is built once from a base image that
+can be chosen, with pinned dependencies, and runs as a non-root user with ENTRYPOINT fallin. (docker/swarm_check.py
+runs the same files on a real engine.)
 
 The helpers here (`read_env`, `interpolate`, `resolved_compose`) are also what tests/test_swarm_netns.py uses to
 start the same commands in network namespaces.
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from packaging.requirements import Requirement  # pytest's own dependency
 
 yaml = pytest.importorskip("yaml", reason="pyyaml parses docker/compose.yaml (pip install -e '.[test]')")
 
@@ -31,6 +33,8 @@ from world import scenario as scenarios  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 DOCKER = REPO / "docker"
 COMPOSE = DOCKER / "compose.yaml"
+PUBLISH = DOCKER / "publish.yaml"
+CONSTRAINTS = DOCKER / "constraints.txt"
 ENV_FILE = DOCKER / ".env"
 DOCKERFILE = DOCKER / "Dockerfile"
 SERVICES = {"router", "world", "recorder", "robot"}
@@ -113,9 +117,9 @@ def compose_env(overrides: Mapping[str, str] | None = None) -> dict[str, str]:
     return {**read_env(), **(overrides or {})}
 
 
-def resolved_compose(overrides: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """docker/compose.yaml with YAML merge keys applied and every ${VAR} substituted."""
-    with COMPOSE.open(encoding="utf-8") as stream:
+def resolved_compose(overrides: Mapping[str, str] | None = None, path: Path = COMPOSE) -> dict[str, Any]:
+    """docker/compose.yaml (or `path`) with YAML merge keys applied and every ${VAR} substituted."""
+    with path.open(encoding="utf-8") as stream:
         raw = yaml.safe_load(stream)
     return _interpolate_tree(raw, compose_env(overrides))
 
@@ -245,8 +249,23 @@ def test_router_listens_where_the_others_connect(compose, monkeypatch):
         assert settings.connect == ("tcp/router:7447",) and settings.mode == "client"
         assert settings.config_file is None
     assert environment(services["router"])[ENV_ZENOH_CONFIG] == ""
-    published = [str(port) for port in services["router"].get("ports", [])]
-    assert published == ["127.0.0.1:7447:7447"], "by default the router is published on this host only"
+
+
+def test_the_router_is_published_only_when_asked(compose):
+    assert all("ports" not in service for service in compose["services"].values()), "a host port can be taken"
+    published = resolved_compose(path=PUBLISH)["services"]["router"]["ports"]
+    assert published == ["127.0.0.1:7447:7447"], "docker/publish.yaml publishes on this host only by default"
+    assert resolved_compose({"ROUTER_PUBLISH": "0.0.0.0:7447"}, PUBLISH)["services"]["router"]["ports"] == [
+        "0.0.0.0:7447:7447"
+    ]
+
+
+def test_the_config_mount_is_not_the_docker_directory(compose, env):
+    for name, service in compose["services"].items():
+        (config,) = [volume for volume in service["volumes"] if volume.endswith(":/etc/fallin:ro")]
+        mounted = (DOCKER / config.split(":")[0]).resolve()
+        assert mounted != DOCKER and mounted.is_dir(), f"{name} mounts {mounted}"
+        assert not (mounted / ".env").exists()
 
 
 def test_robot_replicas_carry_no_id(compose, env):
@@ -257,6 +276,8 @@ def test_robot_replicas_carry_no_id(compose, env):
     assert not any("ID" in key.upper() and key.startswith("FALLIN") for key in environment(robot))
     assert str(robot["deploy"]["replicas"]) == env["ROBOTS"]
     assert str(robot["restart"]).startswith("on-failure")
+    # A restarted container takes its old id back: the id file is in the container's own filesystem.
+    assert args.id_file is not None and not str(args.id_file).startswith(("/data", "/etc/fallin"))
     # What would break `--scale robot=N`: a fixed container name or a fixed published host port.
     assert "container_name" not in robot and "ports" not in robot and "hostname" not in robot
 
@@ -305,12 +326,16 @@ def test_a_missing_variable_is_an_error_not_an_empty_argument():
     assert interpolate("a$$b ${X:-d} ${Y-e} ${Z:+f}", {"Y": "", "Z": "1"}) == "a$b d  f"
 
 
-def test_every_service_uses_the_one_image(compose):
+def test_every_service_uses_the_one_image_built_once(compose):
     images = {service["image"] for service in compose["services"].values()}
-    builds = [service.get("build") for service in compose["services"].values()]
     assert images == {"fallin:local"}
-    assert all(build == {"context": "..", "dockerfile": "docker/Dockerfile"} for build in builds)
+    builds = {name: service["build"] for name, service in compose["services"].items() if "build" in service}
+    assert builds == {
+        "router": {"context": "..", "dockerfile": "docker/Dockerfile", "args": {"BASE_IMAGE": "python:3.11-slim"}}
+    }, "every service that builds makes the image again (and leaves the one before dangling)"
     assert (COMPOSE.parent / ".." / "docker" / "Dockerfile").resolve() == DOCKERFILE
+    with_base = resolved_compose({"BASE_IMAGE": "fallin-base:bookworm"})
+    assert with_base["services"]["router"]["build"]["args"] == {"BASE_IMAGE": "fallin-base:bookworm"}
 
 
 # --- the Dockerfile ---------------------------------------------------------------------------------------------
@@ -319,7 +344,8 @@ def test_every_service_uses_the_one_image(compose):
 def test_dockerfile_runs_fallin_as_a_user_without_privileges():
     instructions = dockerfile_instructions()
     froms = [args for word, args in instructions if word == "FROM"]
-    assert froms == ["python:3.11-slim"]
+    assert froms == ["${BASE_IMAGE}"], "the base image is a build argument"
+    assert instructions[0] == ("ARG", "BASE_IMAGE=python:3.11-slim")
     users = [args for word, args in instructions if word == "USER"]
     assert users and users[-1] not in ("root", "0") and not users[-1].startswith(("root:", "0:"))
     last_user = max(i for i, (word, _) in enumerate(instructions) if word == "USER")
@@ -342,3 +368,23 @@ def test_dockerfile_installs_the_project_from_the_repository():
     assert all((REPO / source).exists() for source in copied)
     runs = " ".join(args for word, args in instructions if word == "RUN")
     assert re.search(r"pip install (\S+ )*\.(\s|$)", runs), "the project is not pip-installed"
+
+
+def test_dockerfile_pins_every_dependency():
+    """docker/constraints.txt pins the runtime dependencies (and the build backend) that pyproject.toml asks for, at
+    versions that satisfy it, and the Dockerfile installs with it."""
+    pins = {}
+    for line in CONSTRAINTS.read_text(encoding="utf-8").splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            assert version, f"docker/constraints.txt: {line!r} is not NAME==VERSION"
+            pins[re.sub(r"[-_.]+", "-", name).lower()] = version
+    project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
+    wanted = [*project["project"]["dependencies"], *project["build-system"]["requires"]]
+    for text in wanted:
+        requirement = Requirement(text)
+        name = re.sub(r"[-_.]+", "-", requirement.name).lower()
+        assert name in pins, f"docker/constraints.txt does not pin {name}"
+        assert requirement.specifier.contains(pins[name]), f"{name}=={pins[name]} does not satisfy {text}"
+    runs = [args for word, args in dockerfile_instructions() if word == "RUN"]
+    assert any("PIP_CONSTRAINT=" in run and "pip install ." in run for run in runs)

@@ -1,0 +1,276 @@
+"""The compose swarm on a real Docker engine, from a fresh Debian bookworm machine to a clean one again.
+
+    python3 docker/swarm_check.py            # as root; standard library only (no venv needed)
+
+1. installs Debian's docker.io and debootstrap, and Compose v2 (trixie's docker-compose plugin binary, fetched
+   with apt lists and sources of its own: the system's apt sources are not touched);
+2. starts a dockerd of its own (or uses one already running), noting the iptables, forwarding and bridge state;
+3. makes the base image fallin-base:bookworm with debootstrap (no registry needed), builds fallin:local once;
+4. runs the swarm to its end, 4 robots, lockstep: the world exits 0 and its JSON summary says sorted and
+   converged; `fallin info` on the recording in the volume says finalized;
+5. runs it again on the realtime clock, SIGKILLs one robot process inside its container mid-run and checks that
+   Docker restarts the container, the robot takes its old id back, the summary counts robots_lost and
+   robots_joined, and the run still ends sorted;
+6. cleans up: `down -v`, its own dockerd by pid, then the iptables rules and policies, forwarding and Docker's
+   bridges as it found them.
+
+It prints each step's time and a PASS/FAIL summary. Exit status: 0 pass, 1 fail, 75 skipped because the engine
+cannot be had here (not root, no apt, no network, dockerd does not start), with the reason.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import engine  # docker/engine.py: python puts this script's directory first on sys.path
+
+DOCKER = Path(__file__).resolve().parent
+PROJECT = "fallin-check"
+"""The compose project name: its own containers and volume, apart from a user's `fallin` swarm."""
+BASE_IMAGE = "fallin-base:bookworm"
+SKIPPED = 75
+RUN_PARAMETERS = {"SCENARIO": "paper-a", "PROFILE": "lifelike", "SEED": "1", "ROBOTS": "4"}
+"""A quick run that converges (about 240 ticks; the same as tests/test_swarm_netns.py)."""
+RUN_TIMEOUT = 300.0
+
+
+class CheckFailed(AssertionError):
+    pass
+
+
+def check(condition: object, what: str) -> None:
+    if not condition:
+        raise CheckFailed(what)
+
+
+class Compose:
+    """`docker compose` on docker/compose.yaml with docker/.env, the project PROJECT and the run's variables."""
+
+    def __init__(self, overrides: dict[str, str]) -> None:
+        self.env = {**os.environ, **overrides}
+        self.run_name = overrides.get("RUN", "")
+
+    def __call__(self, *args: str, timeout: float = 600, check: bool = True) -> subprocess.CompletedProcess:
+        argv = ["docker", "compose", "-p", PROJECT, "-f", str(DOCKER / "compose.yaml")]
+        argv += ["--env-file", str(DOCKER / ".env"), *args]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, env=self.env, check=False)
+        if check and done.returncode != 0:
+            raise CheckFailed(
+                f"docker compose {' '.join(args)} exited {done.returncode}: {done.stderr.strip()[-1500:]}"
+            )
+        return done
+
+    def run_to_end(self) -> dict[str, int]:
+        """The README's way to run a swarm to its end: `up -d`, then `wait world recorder` (both have exited: the
+        recording is finalized), then the exit statuses from `ps` (`wait` exits with the last container's)."""
+        self("up", "-d", timeout=300)
+        return self.wait_for("world", "recorder")
+
+    def wait_for(self, *services: str) -> dict[str, int]:
+        self("wait", *services, timeout=RUN_TIMEOUT, check=False)
+        table = self("ps", "-a", "--format", "{{.Service}} {{.ExitCode}}", *services).stdout.split()
+        return {service: int(code) for service, code in zip(table[::2], table[1::2], strict=True)}
+
+    def logs(self, service: str) -> str:
+        """The service's log, without the terminal escapes (erase line) that compose 2.26 puts in even into a pipe."""
+        return re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", self("logs", "--no-log-prefix", service).stdout)
+
+    def summary(self) -> dict:
+        """The world's JSON summary: the last line of its log that is a JSON object."""
+        lines = [line for line in self.logs("world").splitlines() if line.startswith("{")]
+        check(lines, "the world printed no JSON summary")
+        return json.loads(lines[-1])
+
+    def containers(self, service: str) -> list[dict]:
+        """`docker inspect` of the service's containers, in replica order."""
+        ids = self("ps", "-a", "-q", service).stdout.split()
+        check(ids, f"no {service} container")
+        return sorted(json.loads(_docker("inspect", *ids)), key=lambda c: c["Name"])
+
+    def recording_info(self) -> dict:
+        """`fallin info --json` on the run's recording, read in the volume by a one-off recorder container."""
+        done = self("run", "--rm", "--no-deps", "recorder", "info", f"/data/{self.run_name}.mcap", "--json")
+        return json.loads(done.stdout)
+
+
+def until(predicate: Callable[[], object], what: str, timeout: float) -> object:
+    """Poll `predicate` (docker logs have no push interface) until it is true; fail after `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while not (value := predicate()):
+        check(time.monotonic() < deadline, f"{what}: not within {timeout:g} s")
+        time.sleep(0.5)
+    return value
+
+
+def build(base_image: str) -> str:
+    started = time.monotonic()
+    Compose({"BASE_IMAGE": base_image, "RUN": "build"})("build", timeout=1200)
+    images = subprocess.run(["docker", "images", "-q", "--filter", "dangling=true"], capture_output=True, text=True)
+    return (
+        f"fallin:local from {base_image} in {time.monotonic() - started:.0f} s; {len(images.stdout.split())} dangling"
+    )
+
+
+def check_recording(compose: Compose, summary: dict) -> str:
+    info = compose.recording_info()
+    check(info["finalized"] and info["complete"], f"recording not finalized/complete: {info.get('status')}")
+    check(info["metadata"].get("ended") == "finished", f"recording ended {info['metadata'].get('ended')!r}")
+    counts = {channel["topic"]: channel["count"] for channel in info["channels"]}
+    states = counts.get(f"fallin/{compose.run_name}/world/state")
+    check(states == summary["ticks"], f"recording holds {states} world states for {summary['ticks']} ticks")
+    return f"{info['messages']} messages, finalized" if "messages" in info else "finalized"
+
+
+def lockstep_run(base_image: str) -> str:
+    compose = Compose({**RUN_PARAMETERS, "BASE_IMAGE": base_image, "CLOCK": "lockstep", "RUN": _run_name("lockstep")})
+    started = time.monotonic()
+    try:
+        status = compose.run_to_end()
+        took = time.monotonic() - started
+        summary = compose.summary()
+        check(status == {"world": 0, "recorder": 0}, f"exit statuses {status}: {json.dumps(summary)[:800]}")
+        check(summary["sorted"] and summary["converged"], f"not sorted and converged: {summary}")
+        check(summary["robots_lost"] == 0 and summary["rejected_total"] == 0, f"lost or rejected: {summary}")
+        robots = [c["State"]["ExitCode"] for c in compose.containers("robot")]
+        check(robots == [0] * 4, f"robot containers exited {robots}")
+        recording = check_recording(compose, summary)
+    finally:
+        compose("down", "-v", "--remove-orphans", check=False)
+    return f"{summary['ticks']} ticks, sorted, converged, up -d to world exit {took:.1f} s; recording {recording}"
+
+
+KILL_ROBOT = (
+    "import os, signal\n"
+    "for pid in filter(str.isdigit, os.listdir('/proc')):\n"
+    "    argv = open(f'/proc/{pid}/cmdline', 'rb').read().split(b'\\0')\n"
+    "    if b'robot' in argv and any(a.endswith(b'fallin') for a in argv[:2]):\n"
+    "        os.kill(int(pid), signal.SIGKILL); print(pid)\n"
+)
+"""Run by `python` in a robot container: SIGKILL the fallin robot process (tini, PID 1, stays)."""
+
+
+def realtime_kill_run(base_image: str) -> str:
+    compose = Compose({**RUN_PARAMETERS, "BASE_IMAGE": base_image, "CLOCK": "realtime", "RUN": _run_name("realtime")})
+    try:
+        compose("up", "-d", timeout=300)
+        until(lambda: re.search(r"run \S+ started", compose.logs("world")), "the realtime run started", 120)
+        victim = compose.containers("robot")[1]
+        name = victim["Name"].lstrip("/")
+        robot_id = int(_exec(name, "cat", "/tmp/fallin-robot.id").split()[1])
+        time.sleep(3.0)  # into the run, past the robots' dispersal
+        killed = _exec(name, "python", "-c", KILL_ROBOT).split()
+        check(len(killed) == 1, f"{name}: killed {killed}")
+        killed_at = time.monotonic()
+        lost = rf"robot {robot_id} lost at t="
+        joined = rf"robot {robot_id} joined at t="
+        until(lambda: re.search(lost, compose.logs("world")), f"robot {robot_id} reported lost", 30)
+        until(lambda: re.search(joined, compose.logs("world")), f"robot {robot_id} rejoined", 60)
+        back_in = time.monotonic() - killed_at
+        status = compose.wait_for("world", "recorder")
+        summary = compose.summary()
+        check(status == {"world": 0, "recorder": 0}, f"exit statuses {status}: {json.dumps(summary)[:800]}")
+        check(summary["sorted"], f"not sorted after the kill: {summary}")
+        check(summary["robots_lost"] >= 1 and summary["robots_joined"] >= 1, f"no loss or rejoin counted: {summary}")
+        restarted = next(c for c in compose.containers("robot") if c["Name"] == victim["Name"])
+        check(restarted["RestartCount"] >= 1, f"{name} was not restarted: {restarted['State']}")
+        ready = re.findall(r"robot (\d+) ready", _docker("logs", name))
+        check(ready == [str(robot_id)] * 2, f"{name}: ready as robots {ready}, not twice as {robot_id}")
+        recording = check_recording(compose, summary)
+    finally:
+        compose("down", "-v", "--remove-orphans", check=False)
+    return (
+        f"robot {robot_id} SIGKILLed in {name}, restarted by Docker, rejoined as robot {robot_id} {back_in:.1f} s "
+        f"later; lost {summary['robots_lost']}, joined {summary['robots_joined']}, sorted; recording {recording}"
+    )
+
+
+def _docker(*argv: str) -> str:
+    """stdout and stderr of `docker ARGV` (which must succeed)."""
+    done = subprocess.run(["docker", *argv], capture_output=True, text=True, timeout=60)
+    check(done.returncode == 0, f"docker {' '.join(argv)}: {done.stderr.strip()}")
+    return done.stdout + done.stderr
+
+
+def _exec(container: str, *argv: str) -> str:
+    return _docker("exec", container, *argv)
+
+
+def _run_name(kind: str) -> str:
+    return f"check-{kind}-{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}"
+
+
+# --- the steps and the summary ----------------------------------------------------------------------------------
+
+
+def steps(args: argparse.Namespace, holder: dict) -> list[tuple[str, Callable[[], str]]]:
+    def start_engine() -> str:
+        holder["engine"] = engine.Engine()
+        Compose({"RUN": "cleanup"})("down", "-v", "--remove-orphans", check=False)  # a killed earlier check's
+        return holder["engine"].how
+
+    base = args.base_image or BASE_IMAGE
+    return [
+        ("install engine", engine.install_packages),
+        ("install compose v2", engine.install_compose),
+        ("start engine", start_engine),
+        (
+            "base image",
+            (lambda: "not made (--base-image given)") if args.base_image else lambda: engine.make_base_image(base),
+        ),
+        ("build image", lambda: build(base)),
+        ("lockstep run", lambda: lockstep_run(base)),
+        ("realtime run, kill", lambda: realtime_kill_run(base)),
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--base-image", help=f"build FROM this image instead of making {BASE_IMAGE}")
+    args = parser.parse_args(argv)
+    holder: dict = {}
+    results: list[tuple[str, float, str, str]] = []
+    verdict = "PASS"
+    try:
+        for name, step in steps(args, holder):
+            print(f"swarm check: {name} ...", flush=True)
+            started = time.monotonic()
+            try:
+                detail, outcome = step(), "ok"
+            except engine.Unavailable as error:
+                detail, outcome, verdict = str(error), "skip", "SKIP"
+            except (CheckFailed, RuntimeError, subprocess.SubprocessError, OSError, ValueError, KeyError) as error:
+                detail, outcome, verdict = f"{type(error).__name__}: {error}", "FAIL", "FAIL"
+            results.append((name, time.monotonic() - started, outcome, detail))
+            print(f"swarm check: {name}: {outcome} ({results[-1][1]:.1f} s) {detail}", flush=True)
+            if outcome != "ok":
+                break
+    finally:
+        started = time.monotonic()
+        problems = holder["engine"].stop() if "engine" in holder else []
+        results.append(
+            (
+                "clean up",
+                time.monotonic() - started,
+                "FAIL" if problems else "ok",
+                "; ".join(problems) or holder.get("engine", engine.Engine).cleaned,
+            )
+        )
+        if problems:
+            verdict = "FAIL"
+    total = sum(seconds for _, seconds, _, _ in results)
+    print(f"\nswarm check: {verdict} in {total:.0f} s")
+    for name, seconds, outcome, detail in results:
+        print(f"  {name:<20} {seconds:7.1f} s  {outcome:<4}  {detail}")
+    return {"PASS": 0, "SKIP": SKIPPED}.get(verdict, 1)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
