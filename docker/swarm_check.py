@@ -113,10 +113,8 @@ def until(predicate: Callable[[], object], what: str, timeout: float) -> object:
 def build(base_image: str) -> str:
     started = time.monotonic()
     Compose({"BASE_IMAGE": base_image, "RUN": "build"})("build", timeout=1200)
-    images = subprocess.run(["docker", "images", "-q", "--filter", "dangling=true"], capture_output=True, text=True)
-    return (
-        f"fallin:local from {base_image} in {time.monotonic() - started:.0f} s; {len(images.stdout.split())} dangling"
-    )
+    image = _docker("image", "inspect", "--format", "{{.Id}}", "fallin:local").split(":")[-1][:12]
+    return f"fallin:local {image} from {base_image}, built once, in {time.monotonic() - started:.0f} s"
 
 
 def check_recording(compose: Compose, summary: dict) -> str:
@@ -152,7 +150,7 @@ KILL_ROBOT = (
     "for pid in filter(str.isdigit, os.listdir('/proc')):\n"
     "    argv = open(f'/proc/{pid}/cmdline', 'rb').read().split(b'\\0')\n"
     "    if b'robot' in argv and any(a.endswith(b'fallin') for a in argv[:2]):\n"
-    "        os.kill(int(pid), signal.SIGKILL); print(pid)\n"
+    "        os.kill(int(pid), signal.SIGKILL)\n"
 )
 """Run by `python` in a robot container: SIGKILL the fallin robot process (tini, PID 1, stays)."""
 
@@ -166,14 +164,17 @@ def realtime_kill_run(base_image: str) -> str:
         name = victim["Name"].lstrip("/")
         robot_id = int(_exec(name, "cat", "/tmp/fallin-robot.id").split()[1])
         time.sleep(3.0)  # into the run, past the robots' dispersal
-        killed = _exec(name, "python", "-c", KILL_ROBOT).split()
-        check(len(killed) == 1, f"{name}: killed {killed}")
+        # The container ends with its robot process, which may take this exec down before it reports: the proof of
+        # the kill is the world's "lost" line, the restart count and the second "ready" below.
+        subprocess.run(["docker", "exec", name, "python", "-c", KILL_ROBOT], capture_output=True, timeout=60)
         killed_at = time.monotonic()
         lost = rf"robot {robot_id} lost at t="
         joined = rf"robot {robot_id} joined at t="
         until(lambda: re.search(lost, compose.logs("world")), f"robot {robot_id} reported lost", 30)
         until(lambda: re.search(joined, compose.logs("world")), f"robot {robot_id} rejoined", 60)
         back_in = time.monotonic() - killed_at
+        remembered = _exec(name, "cat", "/tmp/fallin-robot.id").split()
+        check(remembered == [compose.run_name, str(robot_id)], f"{name} holds {remembered} after its restart")
         status = compose.wait_for("world", "recorder")
         summary = compose.summary()
         check(status == {"world": 0, "recorder": 0}, f"exit statuses {status}: {json.dumps(summary)[:800]}")

@@ -3,8 +3,10 @@ its own with its own address on a bridge this test creates (tests/netns.py), sta
 environment that docker/compose.yaml and docker/.env give them.
 
 Translation from compose: the service name `router` in an endpoint becomes the router namespace's address; a
-container path under a mounted volume (/data, /etc/fallin) becomes a directory under tmp_path; the robot service
-becomes ROBOTS identical processes (no id: each claims one from the world); services start in depends_on order,
+container path under a mounted volume (/data, /etc/fallin) becomes a directory under tmp_path, and a path in a
+container's own filesystem (/tmp/..., such as the robots' id file) one under tmp_path for that replica alone; the
+robot service becomes ROBOTS identical processes (no id: each claims one from the world); services start in
+depends_on order,
 each once the one before it is ready and its healthcheck (run inside its namespace) passes. Only the run's
 parameters are overridden (a quick scenario and a run name of its own).
 
@@ -63,6 +65,7 @@ class Swarm:
 
     def __init__(self, lan: Lan, tmp_path: Path, overrides: dict[str, str]) -> None:
         self.lan = lan
+        self.tmp_path = tmp_path
         self.compose = resolved_compose(overrides)
         self.services = self.compose["services"]
         self.run = overrides["RUN"]
@@ -86,18 +89,23 @@ class Swarm:
                 return directory / container_path[len(target) :].lstrip("/")
         raise AssertionError(f"{container_path} is on no volume of the compose file")
 
-    def translate(self, value: str) -> str:
+    def translate(self, value: str, container: str = "") -> str:
         """A command argument or variable as seen outside the containers: service names in endpoints become
-        addresses, container paths on volumes become tmp_path paths."""
+        addresses, container paths on volumes become tmp_path paths, and /tmp/... a path of `container`'s own."""
         for name, host in self.hosts.items():
             value = re.sub(rf"^(tcp|tls|udp|quic)/{re.escape(name)}:", rf"\1/{host.address}:", value)
         for target in self.mounts:
             if value == target or value.startswith(target.rstrip("/") + "/"):
                 return str(self.host_path(value))
+        if value.startswith("/tmp/"):
+            own = self.tmp_path / f"container-{container}"
+            own.mkdir(exist_ok=True)
+            return str(own / value.removeprefix("/tmp/"))
         return value
 
-    def argv(self, name: str) -> list[str]:
-        return ["-m", "tools.cli", *(self.translate(arg) for arg in command_argv(self.services[name]))]
+    def argv(self, name: str, container: str = "") -> list[str]:
+        arguments = command_argv(self.services[name])
+        return ["-m", "tools.cli", *(self.translate(arg, container or name) for arg in arguments)]
 
     def env(self, name: str) -> dict[str, str]:
         return {key: self.translate(value) for key, value in environment(self.services[name]).items()}
@@ -130,7 +138,9 @@ class Swarm:
         if before_robots is not None:
             before_robots()
         for index, host in enumerate(robot_hosts, 1):
-            proc = NsProcess(host, self.argv("robot"), self.env("robot"), name=f"robot replica {index}")
+            proc = NsProcess(
+                host, self.argv("robot", f"robot-{index}"), self.env("robot"), name=f"robot replica {index}"
+            )
             self.procs.append(proc)
             self.robots.append(proc)
         for proc in self.robots:
