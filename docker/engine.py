@@ -164,7 +164,12 @@ class NetState:
     def differences(self, other: NetState) -> list[str]:
         """What differs from `other`, in words (empty: the same). Bridges that are not Docker's are not compared:
         other tests on this machine make and remove their own."""
-        out = [f"{save} differs" for save in self.rules if self.rules[save] != other.rules.get(save)]
+        out = []
+        for save, rules in self.rules.items():
+            added = sorted(set(other.rules.get(save, [])) - set(rules))
+            gone = sorted(set(rules) - set(other.rules.get(save, [])))
+            if added or gone:
+                out.append(f"{save.removesuffix('-save')}: added {added[:5]}, missing {gone[:5]}")
         out += [
             f"{path} is {other.sysctls.get(path)}, was {value}"
             for path, value in self.sysctls.items()
