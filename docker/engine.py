@@ -230,6 +230,7 @@ class Engine:
         if engine_answers():
             self.how = "an engine that was already running (left running)"
             return
+        self._running_before = {pid for pid, _ in _leftovers()}  # e.g. a containerd of the system's own
         log = STATE / "dockerd.log"
         log.parent.mkdir(parents=True, exist_ok=True)
         with log.open("ab") as out:
@@ -259,7 +260,13 @@ class Engine:
                 self.process.wait(timeout=10)
         problems = self.found.restore()
         self.cleaned = f"dockerd {self.process.pid} stopped; iptables, forwarding and Docker's bridges as found"
-        return problems + [f"process {pid} ({name}) left behind" for pid, name in _leftovers()]
+        deadline = time.monotonic() + 15
+        while (left := self._new_leftovers()) and time.monotonic() < deadline:
+            time.sleep(0.2)  # containerd's shims exit shortly after dockerd; there is no event to wait on
+        return problems + [f"process {pid} ({name}) left behind" for pid, name in left]
+
+    def _new_leftovers(self) -> list[tuple[int, str]]:
+        return [(pid, name) for pid, name in _leftovers() if pid not in self._running_before]
 
 
 def _leftovers() -> list[tuple[int, str]]:
