@@ -19,8 +19,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
 # Only what the package needs: pyproject.toml, the README it names as its readme, and the three packages
-# (their data files, scenarios/*.toml and schemas/*.json, come along as package data). Every dependency, and the
-# setuptools that builds the project, at the version docker/constraints.txt pins.
+# (their data files, scenarios/*.toml, come along as package data). Every dependency, and the setuptools that
+# builds the project, at the version docker/constraints.txt pins.
 # The pinned dependencies are a layer of their own, so that a change to fallin's code rebuilds only the last one.
 WORKDIR /src
 COPY docker/constraints.txt /etc/fallin-constraints.txt

@@ -257,7 +257,7 @@ def test_unicycle_speed_and_turn_rate_bounds() -> None:
 
 
 def test_holonomic_drive_moves_sideways_within_the_speed_bound() -> None:
-    scenario = make([0.0], [90.0], world={"drive": "holonomic"})
+    scenario = make([0.0], [90.0], controller={"drive": "holonomic"})
     world = World(scenario)
     world.step({1: Command(1, 0, linear=0.3, lateral=0.4)})  # heading +y: forward is +y, left is -x
     (robot,) = world.state().robots
@@ -295,17 +295,19 @@ def test_missing_command_stops_the_robot() -> None:
     assert two.speed == pytest.approx(1.0)
 
 
-def test_non_finite_command_is_rejected_as_a_stop() -> None:
+def test_non_finite_command_is_an_error_that_leaves_the_world_unchanged() -> None:
     world = World(make([0.0, 3.0]))
     world.step({1: Command(1, 0, linear=1.0)})
-    y_before = world.state().robots[0].y
-    world.step({1: Command(1, 1, linear=math.nan), 2: Command(2, 1, angular=math.inf)})
-    world.step({1: Command(1, 2, lateral=-math.inf)})
-    assert world.rejected_commands == 3
-    one = world.state().robots[0]
-    assert one.y == pytest.approx(y_before, abs=1e-12) and one.speed == 0.0
-    assert all(math.isfinite(v) for r in world.state().robots for v in (r.x, r.y, r.heading, r.vx, r.vy, r.omega))
-    world.step({1: Command(1, 3, linear=1.0)})
+    before = world.state()
+    for bad in (
+        {1: Command(1, 1, linear=math.nan)},
+        {2: Command(2, 1, angular=math.inf)},
+        {1: Command(1, 1, lateral=-math.inf)},
+    ):
+        with pytest.raises(ValueError, match="non-finite"):
+            world.step(bad)
+    assert world.state() == before and world.tick == before.tick
+    world.step({1: Command(1, 1, linear=1.0)})
     assert world.state().robots[0].speed == pytest.approx(1.0)
 
 
@@ -414,9 +416,9 @@ def test_different_seed_different_noise() -> None:
 
 def test_observation_carries_nothing_about_x() -> None:
     for cls in (Observation, Fiducial, LaserScan):
-        names = {f.name for f in dataclasses.fields(cls)}
+        names = set(cls.__struct_fields__)
         assert not any(name == "x" or name.startswith("x_") or name.endswith("_x") for name in names), cls
-    assert {f.name for f in dataclasses.fields(Observation)} == {
+    assert set(Observation.__struct_fields__) == {
         "robot", "tick", "t", "y", "heading", "fiducials", "laser"
     }  # fmt: skip
     world = World(make([3.0, 7.0], [400.0, -200.0]))

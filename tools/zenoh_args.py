@@ -50,6 +50,9 @@ ENV_ZENOH_CONFIG = "FALLIN_ZENOH_CONFIG"
 
 # Zenoh error messages end with the Rust source location; it means nothing to a user.
 _RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+# A json5 syntax error is a multi-line picture (" --> 1:8", the line, a caret, "= expected ..."): keep its
+# position and its last line.
+_PARSE_POSITION = re.compile(r"-->\s*(\d+):(\d+)")
 
 
 class ZenohConfigError(ValueError):
@@ -136,7 +139,13 @@ def zenoh_settings(args: argparse.Namespace) -> ZenohSettings:
 
 
 def _clean(error: BaseException) -> str:
-    return _RUST_LOCATION.sub("", str(error)).strip()
+    """zenoh's error message on one line, without Rust source locations."""
+    text = _RUST_LOCATION.sub("", str(error)).strip()
+    position = _PARSE_POSITION.search(text)
+    expected = [line.strip()[1:].strip() for line in text.splitlines() if line.strip().startswith("=")]
+    if position and expected:
+        return f"line {position[1]}, column {position[2]}: {'; '.join(expected)}"
+    return " ".join(text.split())
 
 
 def _load_file(path: Path) -> zenoh.Config:
@@ -170,9 +179,16 @@ def _insert(config: zenoh.Config, key: str, value: object, source: str) -> None:
 def zenoh_config(args: argparse.Namespace, *, default_mode: str | None = None) -> zenoh.Config:
     """Build the zenoh.Config for `args` (see the module docstring for the resolution rules). `default_mode`
     overrides the one given to `add_zenoh_arguments` (which falls back to "client"). Raises ZenohConfigError."""
-    settings = zenoh_settings(args)
     fallback_mode = default_mode or getattr(args, "zenoh_default_mode", None) or "client"
     default_listen = tuple(getattr(args, "zenoh_default_listen", ()) or ())
+    return config_from_settings(zenoh_settings(args), fallback_mode, default_listen)
+
+
+def config_from_settings(
+    settings: ZenohSettings, fallback_mode: str = "client", default_listen: Sequence[str] = ()
+) -> zenoh.Config:
+    """The zenoh.Config for `settings` (as `zenoh_config` does for flags, but without reading the environment: for
+    a process whose sessions are its own business, such as `fallin conformance`). Raises ZenohConfigError."""
     config = _load_file(settings.config_file) if settings.config_file else zenoh.Config()
     pristine = zenoh.Config()
 
