@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import zenoh
 
+from agents.claims import BAD_REQUEST, FULL, UNKNOWN_ROBOT, refusal
 from agents.wire import (
     ClaimReply,
     ClaimRequest,
@@ -136,7 +137,7 @@ class StandInWorld:
                 request = decode(query.payload.to_bytes() if query.payload is not None else b"", ClaimRequest)
             except WireError as error:
                 self.trace.bad_claims.append(str(error))
-                query.reply_err(f"run {self.keys.run}: bad claim request: {error}".encode())
+                query.reply_err(refusal(BAD_REQUEST, f"run {self.keys.run}: bad claim request: {error}"))
                 return
             wanted = ANY_ID if request.robot is None else request.robot
             ids = self.world.robot_ids
@@ -147,7 +148,7 @@ class StandInWorld:
                     else f"robot {self.trace.granted} was granted already; one robot per check"
                 )
                 self.trace.refused.append(reason)
-                query.reply_err(f"run {self.keys.run}: {reason}".encode())
+                query.reply_err(refusal(UNKNOWN_ROBOT if wanted not in ids else FULL, f"run {self.keys.run}: {reason}"))
                 return
             self.trace.claims.append(request.robot)
             if self.trace.granted is None:
