@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents import sorter, wire
-from tools.sim import simulate
+from tools.inprocess import simulate
 from world import scenario as sc
 from world.monitor import RunSummary
 

@@ -1,14 +1,14 @@
 """Lockstep benchmark: how fast a distributed run ticks, next to the same run in one process, and how long a
 robot takes to answer, next to a raw zenoh ping-pong over the same path.
 
-    python -m tools.bench_lockstep [--robots 4,16,64] [--ticks 200]
+    python -m tools.bench.lockstep [--robots 4,16,64] [--ticks 200]
 
 For each n it runs `fallin run --clock lockstep` (router, world and n robot processes on 127.0.0.1; lifelike
 profile, random scenario) for --ticks ticks and reads the world's summary and its --stats file: ticks per wall
 second of the world's loop, and the observation-to-command round trip the world measures (from the put of a
 robot's observation to the arrival of that robot's command, for every robot and tick). Beside it: the same
-scenario simulated in this process (`tools.sim.simulate`, the loop of `fallin sim`), and a raw zenoh ping-pong
-(`tools.bench_pingpong`: ping -> router -> pong -> router -> ping, the path of an observation and its command)
+scenario simulated in this process (`tools.commands.sim.simulate`, the loop of `fallin sim`), and a raw zenoh ping-pong
+(`tools.bench.pingpong`: ping -> router -> pong -> router -> ping, the path of an observation and its command)
 with a payload the size of one observation. Both runs of a row do exactly the same ticks (lockstep is
 deterministic), unless the robots converge first.
 
@@ -18,11 +18,8 @@ Exit status: 0 measured, 1 a run failed, 2 bad arguments. Ctrl-C stops the curre
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -30,7 +27,9 @@ import time
 from collections.abc import Sequence
 
 from agents.wire import encode
-from tools.sim import simulate
+from tools.inprocess import simulate
+from tools.procs import Child
+from tools.terminal import table
 from tools.zenoh_args import stop_on_signals
 from world import scenario as scenarios
 from world.monitor import Percentiles, RunSummary
@@ -46,36 +45,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=2, help="seed of the random scenario (default 2)")
     parser.add_argument("--profile", choices=sorted(scenarios.PROFILES), default="lifelike")
     parser.add_argument("--pings", type=int, default=2000, help="timed ping-pong round trips (default 2000)")
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
 
 
 def _child(argv: list[str], stop: threading.Event) -> tuple[int, str, str]:
     """Run `python -m <argv>` to the end (SIGINT it when `stop` is set); its exit status, stdout and stderr."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,  # our Ctrl-C is forwarded below, in order, not sprayed over the whole tree
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    forwarded = threading.Event()
-
-    def forward() -> None:
-        stop.wait()
-        if not forwarded.is_set() and proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                proc.send_signal(signal.SIGINT)
-
-    threading.Thread(target=forward, name="bench-forward", daemon=True).start()
-    try:
-        out, err = proc.communicate(timeout=RUN_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
-    finally:
-        forwarded.set()
-    return proc.returncode, out or "", err or ""
+    proc = Child(["-m", *argv], stderr="pipe")  # a group of its own: our Ctrl-C is forwarded in order
+    status = proc.finish(RUN_TIMEOUT, stop, grace=30)
+    return status, "\n".join(proc.out), "\n".join(proc.err)
 
 
 def _failed(what: str, status: int, err: str) -> None:
@@ -85,16 +62,15 @@ def _failed(what: str, status: int, err: str) -> None:
 
 def _pingpong(sizes: Sequence[int], count: int, stop: threading.Event) -> dict[int, dict[str, float]]:
     """size -> {median_us, p99_us} of a raw zenoh ping-pong (express off, as the world and robots publish)."""
-    argv = ["tools.bench_pingpong", "--count", str(count), "--warmup", "200", "--express", "off"]
+    argv = ["tools.bench.pingpong", "--count", str(count), "--warmup", "200", "--express", "off", "--json"]
     status, out, err = _child([*argv, "--sizes", ",".join(map(str, sizes))], stop)
     rows = {}
     if status != 0 and not stop.is_set():
         _failed("the ping-pong", status, err)
     if status == 0:
-        for line in out.splitlines():
-            cells = line.split()
-            if len(cells) == 7 and cells[0].isdigit() and cells[1] in ("no", "yes"):
-                rows[int(cells[0])] = {"median_us": float(cells[4]), "p99_us": float(cells[5])}
+        document = next(line for line in reversed(out.splitlines()) if line.startswith("{"))
+        for row in json.loads(document)["rows"]:
+            rows[row["size"]] = {"median_us": row["median_us"], "p99_us": row["p99_us"]}
     return rows
 
 
@@ -171,12 +147,7 @@ def format_table(rows: Sequence[dict], pings: dict[int, dict[str, float]]) -> st
                 f"{ping['p99_us']:.0f}" if ping else "-",
             )
         )
-    widths = [max(len(cell) for cell in column) for column in zip(headers, *body, strict=True)]
-    lines = [
-        "  ".join(cell.rjust(width) for cell, width in zip(line, widths, strict=True)) for line in [headers, *body]
-    ]
-    lines.insert(1, "  ".join("-" * width for width in widths))
-    return "\n".join(lines)
+    return table(headers, body)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -202,13 +173,16 @@ def run(args: argparse.Namespace) -> int:
         pings = _pingpong(sorted({row["obs_bytes"] for row in rows}), args.pings, stop)
         if stop.is_set():
             return 1
+    if args.json:
+        print(json.dumps({"profile": args.profile, "seed": args.seed, "rows": rows, "pingpong": pings}))
+        return 0
     print(
         f"lockstep over zenoh on 127.0.0.1 ({os.cpu_count()} CPUs), {args.profile} profile, random scenario, "
         f"seed {args.seed}: world + router + n robot processes vs. `fallin sim` in one process"
     )
     print(format_table(rows, pings))
     print("obs->cmd: measured in the world, put of a robot's observation to arrival of its command (all robots, ticks)")
-    print("ping-pong: tools.bench_pingpong, express off, payload = one observation; ping -> router -> pong -> back")
+    print("ping-pong: tools.bench.pingpong, express off, payload = one observation; ping -> router -> pong -> back")
     if not all(row["same_ticks"] for row in rows):
         print("* the in-process run converged at another tick (it should not: lockstep is deterministic)")
     if any(row["late"] for row in rows):
@@ -218,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m tools.bench_lockstep",
+        prog="python -m tools.bench.lockstep",
         description=(__doc__ or "").strip(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -1,6 +1,6 @@
 """Recorder throughput benchmark: the highest message rate `fallin record` keeps without losing a message.
 
-    python -m tools.bench_record [--robots 64] [--seconds 3] [--rates 10,20,40] [--json]
+    python -m tools.bench.record [--robots 64] [--seconds 3] [--rates 10,20,40] [--json]
 
 starts a router on a free 127.0.0.1 port and, for each rate (ticks per second), a `fallin record` process and
 a publisher process that sends a run's traffic for that many robots: per tick, one observation per robot
@@ -15,7 +15,7 @@ the highest rate sustained without loss.
 
 The publisher also runs on its own (the tests use it):
 
-    python -m tools.bench_record publish --run R --robots N --tick-rate HZ --ticks T [--finish] [--token]
+    python -m tools.bench.record publish --run R --robots N --tick-rate HZ --ticks T [--finish] [--token]
         [zenoh flags]
 
 It prints `ready` once every key has a matching subscriber, then `sent {json}` (counts per key) when done, and
@@ -31,7 +31,6 @@ import contextlib
 import json
 import math
 import random
-import subprocess
 import sys
 import tempfile
 import time
@@ -41,9 +40,11 @@ import zenoh
 
 from agents import wire
 from agents.wire import Command, Event, Fiducial, Keys, LaserScan, Observation, RobotTruth, Status, WorldState
-from tools.bench_pingpong import _wait_matching
-from tools.children import drain, expect, spawn, stop_group
-from tools.recording import Recording, alive_topic, scene_topic
+from tools.bench.pingpong import _wait_matching
+from tools.mcap.reader import Recording
+from tools.mcap.writer import alive_topic, scene_topic
+from tools.procs import Child
+from tools.terminal import table
 from tools.zenoh_args import (
     ZenohConfigError,
     ZenohOpenError,
@@ -172,35 +173,31 @@ def trial(endpoint: str, workdir: Path, robots: int, tick_rate: float, ticks: in
     run = f"bench-{robots}-{int(tick_rate * 1000)}"
     path = workdir / f"{run}.mcap"
     extra = ["--queue", str(queue_size)] if queue_size else []
-    recorder = spawn(
+    recorder = Child(
         ["-m", "tools.cli", "record", str(path), "--run", run, "--force", "--connect", endpoint, *extra],
-        merge_stderr=True,
+        stderr="merge",
     )
     publisher = None
     try:
-        ready, rec_lines = expect(recorder, "fallin record: ready", READY_TIMEOUT)
-        if ready is None:
+        if not recorder.ready(timeout=READY_TIMEOUT):
             raise RuntimeError(f"the recorder did not start (status {recorder.poll()})")
-        publisher = spawn(
-            ["-m", "tools.bench_record", "publish", "--run", run, "--robots", str(robots), "--tick-rate",
+        publisher = Child(
+            ["-m", "tools.bench.record", "publish", "--run", run, "--robots", str(robots), "--tick-rate",
              str(tick_rate), "--ticks", str(ticks), "--finish", "--connect", endpoint],
-            merge_stderr=True,
+            stderr="merge",
         )  # fmt: skip
-        sent_line, _ = expect(publisher, "sent ", READY_TIMEOUT + ticks / tick_rate * 4 + 30)
+        sent_line = publisher.wait_for("^sent ", timeout=READY_TIMEOUT + ticks / tick_rate * 4 + 30)
         if sent_line is None:
             raise RuntimeError(f"the publisher did not finish (status {publisher.poll()})")
-        sent = json.loads(sent_line[len("sent ") :])
-        try:
-            status = recorder.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            status = stop_group(recorder)
-        tail = drain(rec_lines, 5)
+        sent = json.loads(sent_line.string[len("sent ") :])
+        status = recorder.finish(timeout=60)
+        tail = recorder.rest(timeout=5)
         if status != 0:
             raise RuntimeError(f"the recorder exited with status {status}: {' / '.join(tail[-3:])}")
     finally:
         if publisher is not None:
-            stop_group(publisher)
-        stop_group(recorder)
+            publisher.stop()
+        recorder.stop()
     missed = next((int(line.split()[1]) for line in tail if line.startswith("missed ")), -1)
     recording = Recording(path)
     derived = {scene_topic(run), alive_topic(run), Keys(run).world_events}
@@ -227,17 +224,21 @@ def trial(endpoint: str, workdir: Path, robots: int, tick_rate: float, ticks: in
 
 
 def format_table(rows: list[dict]) -> str:
-    lines = [
-        f"{'ticks/s':>8} {'target msg/s':>12} {'sent msg/s':>10} {'MiB/s':>7} {'recorded':>9} {'lost':>6} "
-        f"{'missed':>6}  result"
-    ]
-    for row in rows:
-        verdict = "ok" if row["ok"] else ("LOSS" if row["lost"] or row["missed"] else "publisher too slow")
-        lines.append(
-            f"{row['tick_rate']:8.1f} {row['target']:12.0f} {row['rate']:10.0f} {row['mib_s']:7.2f} "
-            f"{row['recorded']:9d} {row['lost']:6d} {row['missed']:6d}  {verdict}"
+    headers = ("ticks/s", "target msg/s", "sent msg/s", "MiB/s", "recorded", "lost", "missed", "result")
+    body = [
+        (
+            f"{row['tick_rate']:.1f}",
+            f"{row['target']:.0f}",
+            f"{row['rate']:.0f}",
+            f"{row['mib_s']:.2f}",
+            str(row["recorded"]),
+            str(row["lost"]),
+            str(row["missed"]),
+            "ok" if row["ok"] else ("LOSS" if row["lost"] or row["missed"] else "publisher too slow"),
         )
-    return "\n".join(lines)
+        for row in rows
+    ]
+    return table(headers, body)
 
 
 def _sweep(endpoint: str, workdir: Path, args: argparse.Namespace) -> list[dict]:
@@ -246,7 +247,7 @@ def _sweep(endpoint: str, workdir: Path, args: argparse.Namespace) -> list[dict]
     def measure(rate: float) -> dict:
         row = trial(endpoint, workdir, args.robots, rate, max(int(rate * args.seconds), 1), args.queue)
         rows.append(row)
-        print(format_table([row]).splitlines()[1], file=sys.stderr, flush=True)
+        print(format_table([row]).splitlines()[-1], file=sys.stderr, flush=True)
         return row
 
     if args.rates:
@@ -273,10 +274,9 @@ def _sweep(endpoint: str, workdir: Path, args: argparse.Namespace) -> list[dict]
 def _orchestrate(args: argparse.Namespace) -> int:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    router = spawn(["-m", "tools.cli", "router", "--listen", endpoint], merge_stderr=True)
+    router = Child(["-m", "tools.cli", "router", "--listen", endpoint], stderr="merge")
     try:
-        ready, _ = expect(router, "ready", READY_TIMEOUT)
-        if ready is None:
+        if not router.ready(timeout=READY_TIMEOUT):
             print("bench record: the router did not start", file=sys.stderr)
             return 1
         with tempfile.TemporaryDirectory(prefix="fallin-bench-record-") as tmp:
@@ -287,7 +287,7 @@ def _orchestrate(args: argparse.Namespace) -> int:
         print(f"bench record: {exc}", file=sys.stderr)
         return 1
     finally:
-        stop_group(router)
+        router.stop()
     best = max((row for row in rows if row["ok"]), key=lambda row: row["rate"], default=None)
     if args.json:
         print(json.dumps({"robots": args.robots, "rows": rows, "best": best}))
@@ -351,7 +351,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.bench_record", description=(__doc__ or "").strip(),
+    parser = argparse.ArgumentParser(prog="python -m tools.bench.record", description=(__doc__ or "").strip(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     add_arguments(parser)
     return run(parser.parse_args(argv))

@@ -1,28 +1,55 @@
-"""Summarize an MCAP recording: whether it was finalized, its duration, its channels with message counts and
-rates, its schemas and the run's metadata.
-
-    fallin info FILE.mcap [--json]
-
-A finalized file (one with a summary and footer) answers from its summary. A file whose recorder died (no
-footer) is read linearly up to its last readable chunk and reported as
-"incomplete (not finalized): N messages readable".
-
-Exit status: 0, or 2 for a file that is no fallin recording (missing, a directory, unreadable, empty, not MCAP,
-or without fallin channels), with a one-line message.
-"""
+"""What `fallin info` shows of a recording: its `Overview` (channels, counts, times, schemas, metadata), as a
+dict (`--json`) and as text."""
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
+from dataclasses import dataclass
+from pathlib import Path
 
-from tools.recording import Overview, RecordingError, open_recording, status_line
+from mcap.records import Schema
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", metavar="FILE.mcap", help="the recording")
-    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+@dataclass
+class ChannelInfo:
+    id: int
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    count: int = 0
+
+
+@dataclass
+class Overview:
+    """What `fallin info` shows: from the summary of a finalized file, else from a linear scan."""
+
+    path: Path
+    size: int
+    finalized: bool
+    problem: str | None
+    messages: int
+    start: int | None
+    end: int | None
+    channels: list[ChannelInfo]
+    schemas: list[Schema]
+    metadata: dict[str, str]
+    clock: str
+    run: str | None
+
+    @property
+    def duration(self) -> float:
+        if self.start is None or self.end is None:
+            return 0.0
+        return (self.end - self.start) / 1e9
+
+
+def status_line(overview: Overview) -> str:
+    """'finalized' or 'incomplete (not finalized): N messages readable'."""
+    if overview.finalized and overview.problem is None:
+        return "finalized"
+    if overview.finalized:
+        return f"incomplete (damaged: {overview.problem}): {overview.messages} messages readable"
+    return f"incomplete (not finalized): {overview.messages} messages readable"
 
 
 def as_dict(overview: Overview) -> dict:
@@ -87,14 +114,3 @@ def format_text(info: dict) -> str:
     lines.append(f"schemas   {len(info['schemas'])}")
     lines += [f"  {s['id']:3d}  {s['name']:22s} {s['encoding']:10s} {s['bytes']:6d} B" for s in info["schemas"]]
     return "\n".join(lines)
-
-
-def run(args: argparse.Namespace) -> int:
-    try:
-        _, overview = open_recording(args.file)
-    except RecordingError as exc:
-        print(f"fallin info: {exc}", file=sys.stderr)
-        return 2
-    info = as_dict(overview)
-    print(json.dumps(info) if args.json else format_text(info))
-    return 0

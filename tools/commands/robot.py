@@ -21,8 +21,9 @@ import zenoh
 
 from agents.claims import NOTHING_TO_DO, UNKNOWN_ROBOT, read_id_file, write_id_file
 from agents.robot import ClaimError, RobotProcess, claim
-from agents.wire import ClaimReply, Keys, WireError, check_robot_id
-from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
+from agents.wire import ClaimReply, Keys, check_robot_id
+from tools.errors import BadInput, Failed
+from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 
 
 def _say(text: str) -> None:
@@ -63,31 +64,20 @@ def _claim(session: zenoh.Session, keys: Keys, args: argparse.Namespace, stop: t
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        keys = Keys(args.run)
-        if args.id is not None:
-            check_robot_id(args.id)
-    except WireError as error:
-        _say(str(error))
-        return 2
+    keys = Keys(args.run)
+    if args.id is not None:
+        check_robot_id(args.id)
     if not args.claim_timeout > 0:
-        _say(f"--claim-timeout must be > 0, got {args.claim_timeout}")
-        return 2
-    with stop_on_signals() as stop:
+        raise BadInput(f"--claim-timeout must be > 0, got {args.claim_timeout}")
+    with stop_on_signals() as stop, open_session(args) as session:
         try:
-            with open_session(args) as session:
-                try:
-                    granted = _claim(session, keys, args, stop)
-                except InterruptedError:
-                    return 0
-                except ClaimError as error:
-                    who = f"robot {args.id}" if args.id is not None else "robot"
-                    _say(f"{who}: {error}")
-                    return 0 if args.id is None and error.reason in NOTHING_TO_DO else 1
-                return RobotProcess(session, keys, granted, stop).run()
-        except ZenohConfigError as error:
-            _say(str(error))
-            return 2
-        except ZenohOpenError as error:
-            _say(str(error))
-            return 1
+            granted = _claim(session, keys, args, stop)
+        except InterruptedError:
+            return 0
+        except ClaimError as error:
+            if args.id is None and error.reason in NOTHING_TO_DO:
+                _say(f"robot: {error}; nothing to do")
+                return 0
+            who = f"robot {args.id}" if args.id is not None else "robot"
+            raise Failed(f"{who}: {error}") from None
+        return RobotProcess(session, keys, granted, stop).run()
