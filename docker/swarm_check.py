@@ -163,7 +163,7 @@ def realtime_kill_run(base_image: str) -> str:
         victim = compose.containers("robot")[1]
         name = victim["Name"].lstrip("/")
         robot_id = int(_exec(name, "cat", "/tmp/fallin-robot.id").split()[1])
-        time.sleep(3.0)  # into the run, past the robots' dispersal
+        time.sleep(3.0)  # not a synchronisation (any moment after "started" is mid-run): past the dispersal
         # The container ends with its robot process, which may take this exec down before it reports: the proof of
         # the kill is the world's "lost" line, the restart count and the second "ready" below.
         subprocess.run(["docker", "exec", name, "python", "-c", KILL_ROBOT], capture_output=True, timeout=60)
