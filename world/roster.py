@@ -12,6 +12,8 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable
 
+from agents.claims import FINISHING, FULL, UNKNOWN_ROBOT
+
 CLAIM_HOLD = 5.0
 """Seconds an id handed out by a claim stays reserved for the claimant before its token shows up."""
 
@@ -21,7 +23,11 @@ def ids_text(ids: Iterable[int]) -> str:
 
 
 class ClaimRefused(Exception):
-    """A claim that cannot be granted; the message says why."""
+    """A claim that cannot be granted: `reason` is one of agents.claims.REFUSALS, the message says why."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 class Roster:
@@ -72,9 +78,10 @@ class Roster:
         now = time.monotonic()
         with self._cond:
             if self._closing:
-                raise ClaimRefused(f"run {self.run} is finishing")
+                raise ClaimRefused(FINISHING, f"run {self.run} is finishing")
             if wanted is not None and wanted not in self._idset:
-                raise ClaimRefused(f"run {self.run} has no robot {wanted}; its robots are {ids_text(self.ids)}")
+                message = f"run {self.run} has no robot {wanted}; its robots are {ids_text(self.ids)}"
+                raise ClaimRefused(UNKNOWN_ROBOT, message)
             if wanted is None:
                 free = [
                     rid
@@ -83,8 +90,9 @@ class Roster:
                 ]
                 if not free:
                     raise ClaimRefused(
+                        FULL,
                         f"run {self.run} has no free robot id: robots {ids_text(self.ids)} are all alive "
-                        f"or were claimed in the last {CLAIM_HOLD:g} s"
+                        f"or were claimed in the last {CLAIM_HOLD:g} s",
                     )
                 wanted = free[0]
             self._claimed_at[wanted] = now

@@ -4,7 +4,8 @@ One `WorldServer` owns a `World` and a zenoh session. It declares, under the run
 
 * the liveliness token `alive_world`, so robots notice when the world goes away;
 * the queryable `world_claim`: a `ClaimRequest` gets a `ClaimReply` (an id, the run's seed and the controller
-  parameters), or an error reply naming the problem (an id the scenario does not have, no free id);
+  parameters), or an error reply `<reason>: <detail>` (`agents.claims`: an id the scenario does not have, no
+  free id, the run finishing);
 * a liveliness subscriber on `alive_robots` (with history): robots come and go;
 * a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad).
 
@@ -37,6 +38,7 @@ from typing import Any, Protocol
 
 import zenoh
 
+from agents.claims import BAD_REQUEST, refusal
 from agents.wire import (
     ClaimReply,
     ClaimRequest,
@@ -166,13 +168,13 @@ class WorldServer:
             try:
                 request = decode(query.payload.to_bytes(), ClaimRequest) if query.payload is not None else None
             except WireError as error:
-                query.reply_err(f"run {self.keys.run}: bad claim request: {error}".encode())
+                query.reply_err(refusal(BAD_REQUEST, f"run {self.keys.run}: bad claim request: {error}"))
                 return
             wanted = request.robot if request is not None else None
             try:
                 granted = self.roster.claim(wanted)
             except ClaimRefused as refused:
-                query.reply_err(str(refused).encode())
+                query.reply_err(refusal(refused.reason, str(refused)))
                 return
             reply = ClaimReply(robot=granted, run=self.keys.run, seed=self.scenario.seed, params=self._params)
             query.reply(self.keys.world_claim, encode(reply))
