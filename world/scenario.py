@@ -192,6 +192,12 @@ def load(
     max_time: float | None = None,
 ) -> Scenario:
     """Load a built-in scenario by name, or a TOML file by path, applying command-line overrides."""
+    return from_dict(read(name_or_path), profile=profile, robots=robots, seed=seed, max_time=max_time)
+
+
+def read(name_or_path: str) -> dict[str, Any]:
+    """The parsed TOML of a built-in scenario (by name) or of a file (by path), before any validation: a caller
+    may change its tables (`fallin sweep --set`) before `from_dict` checks them."""
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         try:
@@ -207,10 +213,9 @@ def load(
             )
         text = resource.read_text()
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario {name_or_path}: malformed TOML: {exc}") from None
-    return from_dict(data, profile=profile, robots=robots, seed=seed, max_time=max_time)
 
 
 def from_dict(
