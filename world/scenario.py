@@ -169,7 +169,14 @@ _TOP_KEYS = {
     "world",
     "convergence",
 }
-_MOVED = {"world.drive": "the world drives the bodies by controller.drive, the one drive setting"}
+_MOVED = {
+    "world.drive": "the world drives the bodies by controller.drive, the one drive setting",
+    # The scenario tells the controller these (`_profile`); a value of their own would be overwritten unseen.
+    "controller.y0": "the scenario's top-level y0 sets it",
+    "controller.epsilon": "the scenario's top-level epsilon sets it",
+    "controller.fiducial_range_noise": "sensors.range_noise sets it",
+    "controller.fiducial_bearing_noise": "sensors.bearing_noise sets it",
+}
 _SECTIONS = {
     "controller": ("controller", ControllerParams),
     "sensors": ("sensors", SensorParams),
