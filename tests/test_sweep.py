@@ -139,6 +139,7 @@ def test_compare_matches_conditions_across_the_compared_setting(local: tuple[Pat
         (["--seeds", "0"], "--seeds"),
         (["--out", "/no/such/dir/a.json"], "/no/such/dir"),
         (["--compare", "/no/such/a.json", "/no/such/b.json"], "/no/such/a.json"),
+        (["--dask", "nonsense://x"], "unknown address scheme"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(extra: list[str], says: str, capsys) -> None:

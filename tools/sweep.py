@@ -228,6 +228,8 @@ def run_dask(jobs: Sequence[Job], address: str, progress: Progress) -> list[dict
         raise SweepError("--dask needs dask.distributed: pip install 'fallin[sweep]'") from None
     try:
         client = Client(address, timeout=15)
+    except ValueError as error:  # an address Dask cannot parse
+        raise SweepError(f"--dask {address}: {error}") from None
     except (OSError, TimeoutError) as error:
         raise ConnectionError(f"cannot reach the Dask scheduler at {address}: {error}") from None
     with client:

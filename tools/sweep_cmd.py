@@ -71,9 +71,10 @@ def spec_from_args(args: argparse.Namespace) -> sweep.Spec:
 class Bar:
     """A progress bar on stderr: redrawn in place on a terminal, else a line at every tenth of the runs."""
 
-    def __init__(self, total: int, stream: TextIO = sys.stderr) -> None:
-        self.total, self.stream, self.failed = total, stream, 0
-        self.tty = stream.isatty()
+    def __init__(self, total: int, stream: TextIO | None = None) -> None:
+        self.stream = stream or sys.stderr  # looked up now, not at import: a test or a caller may have replaced it
+        self.total, self.failed = total, 0
+        self.tty = self.stream.isatty()
         self.start = time.monotonic()
         self._shown = 0
 
