@@ -4,6 +4,10 @@ plot, rerun recipe, --compare), its refusals of bad input, and the Dask path equ
 import json
 import math
 import shlex
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -169,3 +173,27 @@ def test_dask_cluster_gives_the_local_processes_summaries(local: tuple[Path, str
     here = json.loads(local[1])
     assert summaries(on_dask) == summaries(here)
     assert all(math.isfinite(s["sim_time"]) for s in summaries(here))
+
+
+def test_ctrl_c_stops_the_workers_and_exits_130() -> None:
+    import psutil  # comes with distributed
+
+    command = [sys.executable, "-m", "tools.cli", *TINY[:4], "8", "--seeds", "8", "--jobs", "2"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        parent = psutil.Process(proc.pid)
+        deadline = time.monotonic() + 60
+        workers: list[psutil.Process] = []
+        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            workers = [c for c in parent.children() if "spawn_main" in " ".join(c.cmdline())]
+            time.sleep(0.05)  # polling the process table for the workers, not waiting in their stead
+        assert len(workers) == 2, "the pool's two workers never started"
+        proc.send_signal(signal.SIGINT)  # to the parent alone: it must stop its workers itself
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 130, stderr.decode()
+    _, alive = psutil.wait_procs(workers, timeout=10)
+    assert alive == []
+    assert b"Traceback" not in stderr

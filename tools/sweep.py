@@ -14,10 +14,10 @@ import json
 import math
 import platform
 import shlex
+import signal
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from importlib import metadata
 from multiprocessing import get_context
@@ -210,13 +210,22 @@ def check(spec: Spec) -> None:
 Progress = Callable[[int, dict[str, Any]], None]
 
 
+def _ignore_interrupts() -> None:
+    # A worker leaves Ctrl-C to the parent, which terminates the pool: one clean exit, no traceback per worker.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _indexed(item: tuple[int, Job]) -> tuple[int, dict[str, Any]]:
+    return item[0], run_job(item[1])
+
+
 def run_local(jobs: Sequence[Job], workers: int, progress: Progress) -> list[dict[str, Any]]:
-    """Every job on `workers` spawned processes (none for one worker: in this process); results in job order."""
+    """Every job on `workers` spawned processes (none for one worker: in this process); results in job order.
+    On any exception here (Ctrl-C included) leaving the pool terminates its workers, so nothing runs on."""
     if workers <= 1:
         return _collect(((i, run_job(job)) for i, job in enumerate(jobs)), len(jobs), progress)
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
-        return _collect(((futures[f], f.result()) for f in as_completed(futures)), len(jobs), progress)
+    with get_context("spawn").Pool(workers, initializer=_ignore_interrupts) as pool:
+        return _collect(pool.imap_unordered(_indexed, enumerate(jobs)), len(jobs), progress)
 
 
 def run_dask(jobs: Sequence[Job], address: str, progress: Progress) -> list[dict[str, Any]]:
