@@ -81,15 +81,17 @@ class Bar:
     def __call__(self, done: int, result: dict[str, Any]) -> None:
         summary = result["summary"]
         self.failed += not (summary["sorted"] and summary["converged"])
-        if not self.tty and done * 10 // self.total == self._shown * 10 // self.total and done != self.total:
-            return
+        if self.tty or done * 10 // self.total != self._shown * 10 // self.total or done == self.total:
+            self.show(done)
+
+    def show(self, done: int) -> None:
         self._shown = done
         elapsed = time.monotonic() - self.start
-        eta = elapsed / done * (self.total - done)
+        eta = f"eta {elapsed / done * (self.total - done):.0f} s" if done else "eta -"
         filled = 30 * done // self.total
         line = (
-            f"[{'#' * filled}{'.' * (30 - filled)}] {done}/{self.total} runs, {self.failed} not converged, "
-            f"{elapsed:.0f} s, eta {eta:.0f} s"
+            f"[{'#' * filled}{'.' * (30 - filled)}] {done}/{self.total} runs, {self.failed} not sorted and converged, "
+            f"{elapsed:.0f} s, {eta}"
         )
         self.stream.write("\r" + line + "\x1b[K" if self.tty else line + "\n")
         self.stream.flush()
@@ -125,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
         sweep.check(spec)
         jobs = spec.jobs()
         bar = Bar(len(jobs))
+        bar.show(0)
         try:
             if args.dask:
                 results = sweep.run_dask(jobs, args.dask, bar)
