@@ -127,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
         sweep.check(spec)
         jobs = spec.jobs()
         bar = Bar(len(jobs))
-        bar.show(0)
+        if bar.tty:  # a line that close() takes back if the sweep cannot start (a log keeps only lines of runs)
+            bar.show(0)
         try:
             if args.dask:
                 results = sweep.run_dask(jobs, args.dask, bar)
