@@ -139,6 +139,7 @@ def test_compare_matches_conditions_across_the_compared_setting(local: tuple[Pat
         (["--set", "controller.nonsense=1"], "controller.nonsense"),
         (["--set", "controller.max_speed"], "--set"),
         (["--set", "seed=3"], "--seed-base"),
+        (["--set", "controller.epsilon=0.1"], "top-level epsilon"),  # the scenario would overwrite it unseen
         (["--controller", "no-such-controller"], "controller.name"),
         (["--seeds", "0"], "--seeds"),
         (["--out", "/no/such/dir/a.json"], "/no/such/dir"),
