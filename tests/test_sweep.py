@@ -96,6 +96,7 @@ def test_tiny_sweep_writes_results_that_rerun_any_run(local: tuple[Path, str], c
     assert document["command"].startswith("fallin sweep --scenario random --robots 4 --seeds 2 --seed-base 11")
     assert set(document["versions"]) >= {"fallin", "numpy", "pymunk"}
     assert document["seeds"] == [11, 12]
+    assert document["scenario_file"]["name"] == "random"  # the file itself, for a worker or a reader without it
     [condition] = document["conditions"]
     assert [run["seed"] for run in condition["runs"]] == [11, 12]
     assert all(s["n"] == 4 and s["seed"] == seed for s, seed in zip(summaries(document), (11, 12), strict=True))

@@ -9,6 +9,7 @@ process pool and a Dask worker, and a run's summary is the same floats on either
 
 from __future__ import annotations
 
+import copy
 import itertools
 import json
 import math
@@ -112,7 +113,10 @@ class Spec:
         return [Condition(n, tuple(zip(keys, combo, strict=True))) for combo in combos for n in self.robots]
 
     def jobs(self) -> list[Job]:
-        return [Job(self, condition, seed) for condition in self.conditions() for seed in self.seed_list]
+        """Every (condition, seed), condition by condition; each carries the scenario file's contents, read here
+        once, so that a worker on another machine needs no copy of the file."""
+        data = scenarios.read(self.scenario)
+        return [Job(self, condition, seed, data) for condition in self.conditions() for seed in self.seed_list]
 
     def command(self) -> list[str]:
         """`fallin sweep ...` with every option that changes a run (not --jobs, --out, --plot, --dask)."""
@@ -145,10 +149,11 @@ class Job:
     spec: Spec
     condition: Condition
     seed: int
+    data: dict[str, Any]  # the scenario file, parsed (scenarios.read)
 
     def scenario(self) -> scenarios.Scenario:
         """The scenario of this run: the file's tables with the condition's settings, then validated."""
-        data = scenarios.read(self.spec.scenario)
+        data = copy.deepcopy(self.data)
         for key, value in self.condition.settings:
             section, _, name = key.rpartition(".")
             if not section:
@@ -200,11 +205,12 @@ def run_job(job: Job) -> dict[str, Any]:
 
 def check(spec: Spec) -> None:
     """Build every condition's scenario once, so that a bad setting is one error before any run starts."""
-    for condition in spec.conditions():
-        try:
-            Job(spec, condition, spec.seed_base).scenario()
-        except scenarios.ScenarioError as error:
-            raise SweepError(str(error)) from None
+    try:
+        data = scenarios.read(spec.scenario)
+        for condition in spec.conditions():
+            Job(spec, condition, spec.seed_base, data).scenario()
+    except scenarios.ScenarioError as error:
+        raise SweepError(str(error)) from None
 
 
 Progress = Callable[[int, dict[str, Any]], None]
@@ -279,6 +285,7 @@ def results_document(spec: Spec, jobs: Sequence[Job], results: Sequence[dict[str
         "argv": argv,
         "versions": versions(),
         "scenario": spec.scenario,
+        "scenario_file": jobs[0].data if jobs else None,
         "profile": spec.profile,
         "max_time": spec.max_time,
         "seeds": spec.seed_list,
