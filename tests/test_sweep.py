@@ -199,3 +199,12 @@ def test_ctrl_c_stops_the_workers_and_exits_130() -> None:
     _, alive = psutil.wait_procs(workers, timeout=10)
     assert alive == []
     assert b"Traceback" not in stderr
+
+
+def test_a_sweep_run_is_the_fallin_sim_run_of_its_seed(local: tuple[Path, str]) -> None:
+    from tools.sim import simulate
+
+    recorded = json.loads(local[1])["conditions"][0]["runs"][0]["summary"]
+    alone = simulate(sc.load("random", robots=4, seed=11, max_time=30)).to_dict()
+    assert alone == {**recorded, "closest_approach": alone["closest_approach"]}
+    assert recorded["closest_approach"] in (None, alone["closest_approach"])
