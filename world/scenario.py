@@ -169,7 +169,14 @@ _TOP_KEYS = {
     "world",
     "convergence",
 }
-_MOVED = {"world.drive": "the world drives the bodies by controller.drive, the one drive setting"}
+_MOVED = {
+    "world.drive": "the world drives the bodies by controller.drive, the one drive setting",
+    # The scenario tells the controller these (`_profile`); a value of their own would be overwritten unseen.
+    "controller.y0": "the scenario's top-level y0 sets it",
+    "controller.epsilon": "the scenario's top-level epsilon sets it",
+    "controller.fiducial_range_noise": "sensors.range_noise sets it",
+    "controller.fiducial_bearing_noise": "sensors.bearing_noise sets it",
+}
 _SECTIONS = {
     "controller": ("controller", ControllerParams),
     "sensors": ("sensors", SensorParams),
@@ -192,6 +199,12 @@ def load(
     max_time: float | None = None,
 ) -> Scenario:
     """Load a built-in scenario by name, or a TOML file by path, applying command-line overrides."""
+    return from_dict(read(name_or_path), profile=profile, robots=robots, seed=seed, max_time=max_time)
+
+
+def read(name_or_path: str) -> dict[str, Any]:
+    """The parsed TOML of a built-in scenario (by name) or of a file (by path), before any validation: a caller
+    may change its tables (`fallin sweep --set`) before `from_dict` checks them."""
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         try:
@@ -207,10 +220,9 @@ def load(
             )
         text = resource.read_text()
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario {name_or_path}: malformed TOML: {exc}") from None
-    return from_dict(data, profile=profile, robots=robots, seed=seed, max_time=max_time)
 
 
 def from_dict(
