@@ -28,9 +28,9 @@ from test_distributed import (  # noqa: F401 - processes: a fixture
 
 from agents import wire
 from agents.wire import Keys, WorldState
+from tools.liveview import LiveView, log_topic
 from tools.mcap.reader import Recording
 from tools.scene import scene_topic
-from tools.liveview import LiveView, log_topic
 from tools.zenoh_args import free_port
 
 BODY = (0.6, 0.3)

@@ -34,6 +34,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bench-record": ("tools.bench.record", "recorder throughput benchmark: router + recorder + publisher processes"),
     "view": ("tools.commands.view", "serve a run live to Foxglove over its WebSocket protocol"),
     "acl": ("tools.commands.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
+    "sweep": ("tools.commands.sweep", "run a scenario over many seeds and settings, in worker processes or on Dask"),
     "conformance": ("tools.commands.conformance", "check a robot process, in any language, against the wire contract"),
 }
 

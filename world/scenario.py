@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -18,140 +18,25 @@ from typing import Any
 import numpy as np
 
 from agents.params import ControllerParams
+from world.params import (  # noqa: F401 - re-exported: scenarios and their parameters are one API
+    PROFILES,
+    BodyParams,
+    ConvergenceParams,
+    Profile,
+    RobotSpec,
+    Scenario,
+    SensorParams,
+    WorldParams,
+    drawing,
+    ideal_profile,
+    lifelike_profile,
+)
 
 
 class ScenarioError(ValueError):
     """A scenario that cannot be run, with a message a user can act on."""
 
 
-@dataclass(frozen=True)
-class BodyParams:
-    """A Pioneer 2-DX: footprint (m), mass (kg), and the bounds its drive enforces (m/s, rad/s)."""
-
-    length: float = 0.44
-    width: float = 0.38
-    mass: float = 9.0
-    max_speed: float = 1.2
-    max_turn_rate: float = 1.7
-
-
-@dataclass(frozen=True)
-class SensorParams:
-    """The fiducial finder and laser range finder.
-
-    The paper leaves the fiducial finder to Stage. Its scheme needs a robot to see its neighbours on either
-    side whatever its heading, so the finder looks all round (fov 2 pi). A lifelike run spreads the team far
-    wider than it started (the final x set of 8 robots on a 1 m grid is often 10-30 m off), and a robot that
-    loses its neighbour out of range never finds it again: with a 20 m range 7 of 20 random 8-robot runs
-    failed, with 50 m none did (README, "Measured"). Noise is uniform, as in the paper: +-range_noise m,
-    +-bearing_noise rad.
-    """
-
-    fiducial_range: float = 50.0
-    fiducial_fov: float = 2 * math.pi
-    range_noise: float = 0.015
-    bearing_noise: float = math.radians(3.0)
-    occlusion: bool = True
-    laser: bool = True
-    laser_fov: float = math.pi
-    laser_samples: int = 180
-    laser_range: float = 8.0
-
-
-@dataclass(frozen=True)
-class WorldParams:
-    """The world's clock and physics: tick (s), pymunk sub-steps per tick, and contacts. (The bodies' drive is
-    the controller's: `ControllerParams.drive`.)"""
-
-    tick: float = 0.1
-    substeps: int = 10
-    collisions: bool = True
-
-
-@dataclass(frozen=True)
-class ConvergenceParams:
-    """The run is converged once the robots are sorted by rank along x and every robot's speed has stayed
-    below `speed` (m/s) for `hold` seconds: the paper runs "until the speeds of all robots converge to a
-    near-zero value"."""
-
-    speed: float = 0.02
-    hold: float = 3.0
-
-
-@dataclass(frozen=True)
-class Profile:
-    name: str
-    world: WorldParams
-    sensors: SensorParams
-    body: BodyParams
-    controller: ControllerParams
-    convergence: ConvergenceParams
-
-
-@dataclass(frozen=True)
-class RobotSpec:
-    """A robot: its id is its rank in the sought order (1..n); it starts at (x, y0 + initial_offset)."""
-
-    id: int
-    x: float
-    heading: float = math.pi / 2
-
-
-@dataclass(frozen=True)
-class Scenario:
-    name: str
-    description: str
-    robots: tuple[RobotSpec, ...]
-    y0: float
-    initial_offset: float
-    epsilon: float
-    profile: Profile
-    seed: int
-    max_time: float
-
-    @property
-    def n(self) -> int:
-        return len(self.robots)
-
-
-def drawing(scenario: Scenario) -> dict[str, Any]:
-    """What a viewer needs to draw the run and cannot see in the world state: the body footprint (m) and the y
-    of the start line. The world puts it in its "started" event (`tools.scene.layout_from_event` reads it)."""
-    body = scenario.profile.body
-    return {"body": {"length": body.length, "width": body.width}, "y0": scenario.y0}
-
-
-def ideal_profile() -> Profile:
-    """The paper's "idealistic" run: holonomic points, no speed limit, no contacts, exact unoccluded sensing."""
-    return Profile(
-        name="ideal",
-        world=WorldParams(tick=0.005, substeps=1, collisions=False),
-        sensors=SensorParams(fiducial_range=math.inf, range_noise=0.0, bearing_noise=0.0, occlusion=False, laser=False),
-        body=BodyParams(max_speed=math.inf, max_turn_rate=math.inf),
-        controller=ControllerParams(
-            drive="holonomic",
-            max_speed=math.inf,
-            dispersal_duration=0.0,
-            collision_avoidance=False,
-            integration="ab2",
-        ),
-        convergence=ConvergenceParams(speed=0.01, hold=1.0),
-    )
-
-
-def lifelike_profile() -> Profile:
-    """The paper's Stage run: Pioneer bodies that collide, unicycle drive, noisy occluded sensing, Table 1."""
-    return Profile(
-        name="lifelike",
-        world=WorldParams(),
-        sensors=SensorParams(),
-        body=BodyParams(),
-        controller=ControllerParams(),
-        convergence=ConvergenceParams(speed=0.05, hold=5.0),
-    )
-
-
-PROFILES = {"ideal": ideal_profile, "lifelike": lifelike_profile}
 _TOP_KEYS = {
     "name",
     "description",
