@@ -382,3 +382,37 @@ def test_sigkilled_fallin_run_takes_its_processes_along(processes):  # noqa: F81
     os.kill(run.pid, signal.SIGKILL)  # no clean-up of its own: its children get SIGTERM from the kernel
     assert run.finish(TIMEOUT) == -signal.SIGKILL
     assert wait_gone([router_pid, world_pid, *pids.values()], timeout=TIMEOUT)
+
+
+def test_claim_for_a_live_robots_id_is_refused_and_a_lost_ones_is_granted(processes):  # noqa: F811
+    case = converging("lifelike", 4)
+    run, twin = "faults-twin", 2
+    keys = Keys(run)
+    router, endpoint = processes.router()
+    with zenoh.open(client_config(port_of(endpoint))) as session:
+        watcher = Watcher(session, keys)
+        try:
+            world = start_realtime_world(processes, case, run, endpoint, rate=4)
+            robots = {
+                rid: processes.start("robot", "--run", run, "--id", str(rid), "--connect", endpoint)
+                for rid in range(1, case.n + 1)
+            }
+            watcher.event("started")
+            duplicate = processes.start("robot", "--run", run, "--id", str(twin), "--connect", endpoint)
+            assert duplicate.finish(TIMEOUT) == 1
+            assert any(f"robot {twin} of run {run} is alive" in line for line in duplicate.err), duplicate.err
+            os.kill(robots[twin].pid, signal.SIGKILL)
+            _, lost = watcher.event("robot_lost")
+            assert lost.robot == twin
+            heir = processes.start("robot", "--run", run, "--id", str(twin), "--connect", endpoint)
+            heir.expect(rf"^robot {twin} ready")
+            _, joined = watcher.event("robot_joined")
+            assert joined.robot == twin and joined.tick >= lost.tick
+        finally:
+            watcher.close()
+        assert stop(world) == 0
+    report = world.summary()
+    assert (report["robots_lost"], report["robots_joined"]) == (1, 1)  # the refused twin never joined
+    assert heir.finish(TIMEOUT) == 0
+    assert all(robot.finish(TIMEOUT) == 0 for rid, robot in robots.items() if rid != twin)
+    assert stop(router) == 0

@@ -75,6 +75,11 @@ class Roster:
                 raise ClaimRefused(f"run {self.run} is finishing")
             if wanted is not None and wanted not in self._idset:
                 raise ClaimRefused(f"run {self.run} has no robot {wanted}; its robots are {ids_text(self.ids)}")
+            if wanted in self._alive:  # two processes on one body's key; a lost robot's id is free to take over
+                raise ClaimRefused(
+                    f"robot {wanted} of run {self.run} is alive (its token is held): its id can be taken over "
+                    "only once that robot is lost; ask for another id, or for any free one"
+                )
             if wanted is None:
                 free = [
                     rid
