@@ -9,7 +9,10 @@ Each observation runs `controller.step` exactly once, in arrival order, starting
 `controller.initial_memory(id, seed)`; the command goes to the world and `controller.status(...)` to the robot's
 status key. The zenoh callbacks only push into a queue; the main thread pops from it with a timeout, so it
 notices a signal or a vanished world. It ends with 0 when the world announces "finished" or on SIGINT/SIGTERM,
-and with 1 when the claim fails or the world's token has been gone for longer than WORLD_GRACE seconds.
+and with 1 when the claim fails or the world is gone: its token absent for WORLD_GRACE seconds while this
+robot's own session has a link (to a router or a peer). While the session has no link (a router restarting),
+nothing can be known of the world: the robot keeps waiting, for up to LINK_GRACE seconds, and zenoh reconnects it
+and declares its subscribers and token again.
 Observations that do not decode (or are for another robot) are counted and logged, never a crash.
 """
 
@@ -28,8 +31,12 @@ import zenoh
 from agents import controller
 from agents.wire import ClaimReply, ClaimRequest, Event, Keys, Observation, WireError, decode, encode
 
-WORLD_GRACE = 3.0
-"""Seconds without the world's liveliness token before a robot gives up."""
+WORLD_GRACE = 6.0
+"""Seconds without the world's liveliness token, while this robot's session is linked, before it gives up. Longer
+than zenoh's longest wait between reconnection attempts (4 s), so that a world which reconnects to a restarted
+router after this robot did is waited for."""
+LINK_GRACE = 60.0
+"""Seconds without any link (a router that does not come back) before a robot gives up."""
 CLAIM_RETRY = 0.5
 """Seconds between claim attempts while no world answers."""
 POLL = 0.25
@@ -94,6 +101,7 @@ class RobotProcess:
         self._last_log = -math.inf
         self._world_lock = threading.Lock()
         self._world_gone_since: float | None = time.monotonic()  # until its token is seen
+        self._unlinked_since: float | None = None
         self._closing = False
 
     def log(self, text: str) -> None:
@@ -123,10 +131,32 @@ class RobotProcess:
             elif self._world_gone_since is None:
                 self._world_gone_since = time.monotonic()
 
-    def _world_gone_for(self) -> float:
+    def _linked(self) -> bool:
+        info = self.session.info
+        return bool(info.routers_zid() or info.peers_zid())
+
+    def _gone(self) -> str | None:
+        """Why to give up on the world (see the module docstring), or None to keep going. The world's absence
+        counts only while this session is linked: without a link no token can be seen."""
         with self._world_lock:
             since = self._world_gone_since
-        return 0.0 if since is None else time.monotonic() - since
+        if since is None:
+            return None
+        now = time.monotonic()
+        if not self._linked():
+            if self._unlinked_since is None:
+                self._unlinked_since = now
+                self.log("no link to the router: waiting for zenoh to reconnect")
+            with self._world_lock:
+                if self._world_gone_since is not None:
+                    self._world_gone_since = now
+            unlinked = now - self._unlinked_since
+            return f"no link for {unlinked:.1f} s" if unlinked > LINK_GRACE else None
+        if self._unlinked_since is not None:
+            self.log(f"linked again after {now - self._unlinked_since:.1f} s")
+            self._unlinked_since = None
+        gone = now - since
+        return f"no token for {gone:.1f} s" if gone > WORLD_GRACE else None
 
     def _bad_observation(self, detail: str) -> None:
         self.bad += 1
@@ -188,9 +218,8 @@ class RobotProcess:
                         cmd_pub.put(out[0], timestamp=session.new_timestamp())
                         status_pub.put(out[1], timestamp=session.new_timestamp())
                         self.steps += 1
-                gone = self._world_gone_for()
-                if gone > WORLD_GRACE:
-                    self.log(f"the world of run {keys.run} is gone (no token for {gone:.1f} s); giving up")
+                if (why := self._gone()) is not None:
+                    self.log(f"the world of run {keys.run} is gone ({why}); giving up")
                     return 1
         finally:
             self._closing = True

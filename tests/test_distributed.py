@@ -67,15 +67,15 @@ class _Lines:
 
 
 class Proc(subprocess.Popen):
-    """`python -m tools.cli *argv` in its own process group, stdout and stderr each read line by line in a thread
-    (`expect`), tagged in its environment as a process of the current test."""
+    """`python -m tools.cli *argv` (or `python script *argv`) in its own process group, stdout and stderr each read
+    line by line in a thread (`expect`), tagged in its environment as a process of the current test."""
 
-    def __init__(self, argv: list[str], tag: str) -> None:
+    def __init__(self, argv: list[str], tag: str, script: str | None = None) -> None:
         env = {key: value for key, value in os.environ.items() if not key.startswith("FALLIN_")}
         env.update({TAG_VARIABLE: tag, "PYTHONUNBUFFERED": "1"})
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO_ROOT), env.get("PYTHONPATH")]))
         super().__init__(
-            [sys.executable, "-m", "tools.cli", *argv],
+            [sys.executable, *([script] if script else ["-m", "tools.cli"]), *argv],
             cwd=REPO_ROOT,
             env=env,
             stdin=subprocess.DEVNULL,
@@ -209,14 +209,15 @@ class Processes:
         self.tag = uuid.uuid4().hex
         self.started: list[Proc] = []
 
-    def start(self, *argv: str) -> Proc:
-        proc = Proc(list(argv), self.tag)
+    def start(self, *argv: str, script: str | None = None) -> Proc:
+        """`fallin *argv`, or the Python file `script` with `argv`."""
+        proc = Proc(list(argv), self.tag, script)
         self.started.append(proc)
         return proc
 
-    def router(self) -> tuple[Proc, str]:
-        """A fallin router on a free port, once ready, and its endpoint."""
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
+    def router(self, endpoint: str | None = None) -> tuple[Proc, str]:
+        """A fallin router on `endpoint` (default: a free port), once ready, and its endpoint."""
+        endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
         proc = self.start("router", "--listen", endpoint)
         proc.expect(r"^ready", stream="out")
         return proc, endpoint

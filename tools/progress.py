@@ -59,6 +59,11 @@ def print_summary(report: RunSummary, stream: TextIO = sys.stdout) -> None:
         f"sorted {'yes' if report.sorted else 'no'}   converged {'yes' if report.converged else 'no'}"
         f" (at {when})   sim time {report.sim_time:.1f} s   collisions {report.collisions}",
         f"final x set differs from the initial set by at most {report.position_set_error:.3f} m",
+    ]
+    if not report.all_alive and report.served is not None and report.served.robots_alive_at_end is not None:
+        dead = sorted({robot.id for robot in report.robots} - set(report.served.robots_alive_at_end))
+        lines.append(f"robots not alive at the end: {', '.join(map(str, dead))} (held still): no success")
+    lines += [
         "",
         "  id       x0       y0   ->       x        y",
     ]

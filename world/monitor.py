@@ -116,6 +116,9 @@ class ServedRun:
     robots_lost: int
     robots_joined: int
     timing: Timing
+    robots_alive_at_end: tuple[int, ...] | None = None
+    """The robots whose processes were alive (held their tokens) when the run ended; None in a summary written
+    before this field existed."""
 
     @property
     def rejected_total(self) -> int:
@@ -150,9 +153,16 @@ class RunSummary:
     def position_set_error(self) -> float:
         return position_set_error((r.x0 for r in self.robots), (r.x for r in self.robots))
 
+    @property
+    def all_alive(self) -> bool:
+        """Every robot's process was alive at the end (a run without a server has no processes to lose). A
+        held-still body may stand sorted and quiet, so a run that lost robots is no success."""
+        alive = self.served.robots_alive_at_end if self.served is not None else None
+        return alive is None or set(alive) >= {robot.id for robot in self.robots}
+
     def succeeded(self) -> bool:
-        """The run did what it is for: it ended sorted and converged."""
-        return self.sorted and self.converged
+        """The run did what it is for: it ended sorted and converged, with every robot alive."""
+        return self.sorted and self.converged and self.all_alive
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready dict, keys in the order `--json` has always printed them."""
@@ -173,7 +183,7 @@ class RunSummary:
         }
         if self.served is not None:
             served = self.served
-            timing = served.timing
+            timing, alive = served.timing, served.robots_alive_at_end
             out |= {
                 "run": served.run,
                 "clock": served.clock,
@@ -183,6 +193,8 @@ class RunSummary:
                 "missed_ticks": dict(served.missed_ticks),
                 "robots_lost": served.robots_lost,
                 "robots_joined": served.robots_joined,
+                "robots_alive_at_end": None if alive is None else list(alive),
+                "all_alive": self.all_alive,
                 "timing": {**vars(timing), "obs_to_cmd": vars(timing.obs_to_cmd).copy()},
             }
         return out
@@ -232,6 +244,14 @@ def _robot_from_dict(data: Mapping[str, Any]) -> RobotSummary:
     return RobotSummary(_typed(data, "id", int), *coordinates)
 
 
+def _ids(value: Any) -> tuple[int, ...] | None:
+    if value is None:
+        return None
+    if not isinstance(value, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in value):
+        raise TypeError(f"robots_alive_at_end must be a list of robot ids, got {value!r}")
+    return tuple(value)
+
+
 def _served_from_dict(data: Mapping[str, Any]) -> ServedRun:
     timing = data["timing"]
     return ServedRun(
@@ -242,6 +262,7 @@ def _served_from_dict(data: Mapping[str, Any]) -> ServedRun:
         missed_ticks=dict(data["missed_ticks"]),
         robots_lost=_typed(data, "robots_lost", int),
         robots_joined=_typed(data, "robots_joined", int),
+        robots_alive_at_end=_ids(data.get("robots_alive_at_end")),
         timing=Timing(
             wall_time=_typed(timing, "wall_time", float),
             ticks_per_second=_typed(timing, "ticks_per_second", float, optional=True),

@@ -53,6 +53,11 @@ class Roster:
         with self._cond:
             self._cond.notify_all()
 
+    def alive(self) -> tuple[int, ...]:
+        """The robots that hold their tokens now, in id order."""
+        with self._cond:
+            return tuple(rid for rid in self.ids if rid in self._alive)
+
     def token(self, robot: int, alive: bool) -> bool:
         """Robot `robot` (one of ids) holds its token or lost it; True if that changed anything."""
         with self._cond:

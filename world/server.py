@@ -147,6 +147,7 @@ class WorldServer:
         self.lost_events = 0
         self.joined_events = 0
         self._rtt_samples: list[float] = []
+        self._alone_since: float | None = None  # since when no robot is alive (a realtime clock ticks on)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         rid = self.keys.robot_of(sample.key_expr)
@@ -258,7 +259,7 @@ class WorldServer:
         self._state_pub.put(encode(state), timestamp=self.session.new_timestamp())
 
     def _run(self) -> None:
-        """Tick until the run ends: converged, max time, stopped, or (lockstep) no robot came back."""
+        """Tick until the run ends: converged, max time, stopped, or no robot came back within --start-timeout."""
         world, clock = self.loop.world, self.clock
         while self.loop.running and not self.stop.is_set():
             self._apply_transitions()
@@ -267,6 +268,8 @@ class WorldServer:
                 if self._wait_for_return():
                     continue
                 return
+            if self._nobody_came_back(active):
+                return
             clock.begin(world.tick, active)
             self._publish_observations(active)
             commands = clock.collect(self.stop.is_set, self._apply_transitions)
@@ -274,6 +277,21 @@ class WorldServer:
                 return
             self._publish_state(self.loop.step(commands))
             clock.stepped()
+
+    def _nobody_came_back(self, active: list[int]) -> bool:
+        """A clock that ticks on with no robot alive (realtime): True once none has been for --start-timeout."""
+        if active:
+            self._alone_since = None
+            return False
+        timeout = self.options.start_timeout
+        if self._alone_since is None:
+            self._alone_since = time.monotonic()
+            self.log(f"no robot is alive; ticking on for up to {timeout:g} s for one to come back")
+            return False
+        if time.monotonic() - self._alone_since <= timeout:
+            return False
+        self.log(f"no robot came back within {timeout:g} s; ending the run")
+        return True
 
     def _wait_for_return(self) -> bool:
         """With no robot alive: wait up to --start-timeout for one to come back; False if none did (or a stop)."""
@@ -334,6 +352,7 @@ class WorldServer:
             self._run()
         wall = time.monotonic() - wall_start
         stopped = self.stop.is_set()
+        self._apply_transitions()  # a robot lost on the last tick is in the summary's counts
         if self.loop.converged:
             self._event("converged", detail={"convergence_time": self.loop.monitor.converged_at})
         report = self.loop.report(self._served(wall))
@@ -366,6 +385,7 @@ class WorldServer:
             missed_ticks=missed,
             robots_lost=self.lost_events,
             robots_joined=self.joined_events,
+            robots_alive_at_end=self.roster.alive(),
             timing=Timing(
                 wall_time=wall,
                 ticks_per_second=ticks / wall if wall > 0 else None,
