@@ -29,6 +29,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "view": ("tools.view_cmd", "serve a run live to Foxglove over its WebSocket protocol"),
     "acl": ("tools.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
     "conformance": ("tools.conformance_cmd", "check a robot process, in any language, against the wire contract"),
+    "schemas": ("tools.schemas_cmd", "write the JSON Schema of every wire message into a directory"),
 }
 
 
