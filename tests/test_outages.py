@@ -48,18 +48,20 @@ def test_robots_and_world_ride_out_a_router_restart(processes, outage):  # noqa:
             watcher.event("started")
             cut = watcher.state(after_tick=20)
             router.send_signal(signal.SIGKILL)
-            assert router.wait(TIMEOUT) == -signal.SIGKILL
-            time.sleep(outage)  # the outage itself, not a wait for anything
-            router, _ = processes.router(endpoint)
-            for _ in range(case.n):  # every robot comes back, and the world drives it again
-                _, joined = watcher.event("robot_joined", timeout=outage + TIMEOUT)
-                assert joined.tick >= cut.tick
         finally:
-            watcher.close()
+            watcher.close()  # the test's session would reconnect on a schedule of its own: the world's log tells
+    assert router.wait(TIMEOUT) == -signal.SIGKILL
+    time.sleep(outage)  # the outage itself, not a wait for anything
+    router, _ = processes.router(endpoint)
+    back = time.monotonic()
+    rejoined = {int(world.expect(r"robot (\d+) joined", timeout=outage + TIMEOUT).group(1)) for _ in range(case.n)}
+    assert rejoined == set(robots), world.err[-20:]  # every robot came back, and the world drives it again
+    rejoined_after = time.monotonic() - back
     assert world.finish() == 0, world.err[-20:]
     report = world.summary()
     print(
-        f"router down {outage:g} s at tick {cut.tick}: {report['ticks']} ticks, lost/joined "
+        f"router down {outage:g} s at tick {cut.tick}, all robots back {rejoined_after:.1f} s after its restart: "
+        f"{report['ticks']} ticks, lost/joined "
         f"{report['robots_lost']}/{report['robots_joined']}, alive at end {report['robots_alive_at_end']}"
     )
     assert report["sorted"] and report["converged"] and report["all_alive"]

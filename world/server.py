@@ -4,7 +4,8 @@ One `WorldServer` owns a `World` and a zenoh session. It declares, under the run
 
 * the liveliness token `alive_world`, so robots notice when the world goes away;
 * the queryable `world_claim`: a `ClaimRequest` gets a `ClaimReply` (an id, the run's seed and the controller
-  parameters), or an error reply naming the problem (an id the scenario does not have, no free id);
+  parameters), or an error reply naming the problem (an id the scenario does not have, the id of a robot that is
+  alive, no free id);
 * a liveliness subscriber on `alive_robots` (with history): robots come and go;
 * a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad).
 
@@ -16,8 +17,9 @@ JSON carries floats exactly.
 
 A robot whose token disappears is held still where it is (`World.set_active(id, False)`, event "robot_lost");
 when a token for its id reappears it is driven again (event "robot_joined"). The run ends on convergence, at the
-scenario's max time, or on SIGINT/SIGTERM; the event "finished" carries the summary (`world.monitor.RunSummary`
-with its `ServedRun`: the counts of rejected and late commands, and timing).
+scenario's max time, on SIGINT/SIGTERM, or when no robot has been alive for --start-timeout; the event "finished"
+carries the summary (`world.monitor.RunSummary` with its `ServedRun`: the counts of rejected and late commands,
+the robots alive at the end, and timing).
 
 The zenoh-free part, the world with its monitor and summary, is `world.loop.TickLoop`, which the in-process
 simulator runs too.
