@@ -2,8 +2,9 @@
 
 A refusal is the error reply of the world's claim queryable: UTF-8 text `<reason>: <detail>`, where the reason is
 one of REFUSALS and the detail is for people. A robot acts on the reason alone: a run that is `full` or `finishing`
-has nothing for it to do (a surplus replica exits 0 rather than being restarted for ever), an `unknown_robot` id
-was asked for that the scenario does not have, and a `bad_request` is the robot's own bug.
+has nothing for it to do (a surplus replica exits 0 rather than being restarted for ever); an `unknown_robot` id
+was asked for that the scenario does not have; an `alive` id belongs to a robot that holds its token; and a
+`bad_request` is the robot's own bug.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ from agents.wire import check_robot_id, check_run
 
 BAD_REQUEST = "bad_request"
 UNKNOWN_ROBOT = "unknown_robot"
+ALIVE = "alive"
 FULL = "full"
 FINISHING = "finishing"
-REFUSALS = (BAD_REQUEST, UNKNOWN_ROBOT, FULL, FINISHING)
+REFUSALS = (BAD_REQUEST, UNKNOWN_ROBOT, ALIVE, FULL, FINISHING)
 NOTHING_TO_DO = frozenset({FULL, FINISHING})
 """Refusals after which a robot without a fixed id ends with success: the run needs no more robots."""
 

@@ -46,13 +46,13 @@ RUN_TIMEOUT = 120.0
 
 
 class Proc(procs.Child):
-    """`python -m tools.cli *argv` supervised by tools/procs.py (its own process group, stdout and stderr each read
-    line by line), tagged in its environment as a process of the current test."""
+    """`python -m tools.cli *argv` (or `python script *argv`) supervised by tools/procs.py (its own process group,
+    stdout and stderr each read line by line), tagged in its environment as a process of the current test."""
 
-    def __init__(self, argv: list[str], tag: str) -> None:
+    def __init__(self, argv: list[str], tag: str, script: str | None = None) -> None:
         pythonpath = os.pathsep.join(filter(None, [str(REPO_ROOT), os.environ.get("PYTHONPATH")]))
         env = procs.child_environment(drop_prefix="FALLIN_", PYTHONPATH=pythonpath, **{TAG_VARIABLE: tag})
-        super().__init__(["-m", "tools.cli", *argv], stderr="pipe", cwd=REPO_ROOT, env=env)
+        super().__init__([*([script] if script else ["-m", "tools.cli"]), *argv], stderr="pipe", cwd=REPO_ROOT, env=env)
 
     def expect(self, pattern: str, stream: str = "err", timeout: float = TIMEOUT, anywhere: bool = False) -> re.Match:
         """The first line of `stream` ("out" or "err") after the one the last `expect` matched (with `anywhere`:
@@ -147,14 +147,15 @@ class Processes:
         self.tag = uuid.uuid4().hex
         self.started: list[Proc] = []
 
-    def start(self, *argv: str) -> Proc:
-        proc = Proc(list(argv), self.tag)
+    def start(self, *argv: str, script: str | None = None) -> Proc:
+        """`fallin *argv`, or the Python file `script` with `argv`."""
+        proc = Proc(list(argv), self.tag, script)
         self.started.append(proc)
         return proc
 
-    def router(self) -> tuple[Proc, str]:
-        """A fallin router on a free port, once ready, and its endpoint."""
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
+    def router(self, endpoint: str | None = None) -> tuple[Proc, str]:
+        """A fallin router on `endpoint` (default: a free port), once ready, and its endpoint."""
+        endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
         proc = self.start("router", "--listen", endpoint)
         proc.expect(r"^ready", stream="out")
         return proc, endpoint

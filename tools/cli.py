@@ -36,6 +36,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "acl": ("tools.commands.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
     "sweep": ("tools.commands.sweep", "run a scenario over many seeds and settings, in worker processes or on Dask"),
     "conformance": ("tools.commands.conformance", "check a robot process, in any language, against the wire contract"),
+    "schemas": ("tools.commands.schemas", "write the JSON Schema of every wire message into a directory"),
 }
 
 

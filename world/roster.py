@@ -12,7 +12,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable
 
-from agents.claims import FINISHING, FULL, UNKNOWN_ROBOT
+from agents.claims import ALIVE, FINISHING, FULL, UNKNOWN_ROBOT
 
 CLAIM_HOLD = 5.0
 """Seconds an id handed out by a claim stays reserved for the claimant before its token shows up."""
@@ -59,6 +59,11 @@ class Roster:
         with self._cond:
             self._cond.notify_all()
 
+    def alive(self) -> tuple[int, ...]:
+        """The robots that hold their tokens now, in id order."""
+        with self._cond:
+            return tuple(rid for rid in self.ids if rid in self._alive)
+
     def token(self, robot: int, alive: bool) -> bool:
         """Robot `robot` (one of ids) holds its token or lost it; True if that changed anything."""
         with self._cond:
@@ -82,6 +87,12 @@ class Roster:
             if wanted is not None and wanted not in self._idset:
                 message = f"run {self.run} has no robot {wanted}; its robots are {ids_text(self.ids)}"
                 raise ClaimRefused(UNKNOWN_ROBOT, message)
+            if wanted in self._alive:  # two processes on one body's key; a lost robot's id is free to take over
+                message = (
+                    f"robot {wanted} of run {self.run} is alive (its token is held): its id can be taken over "
+                    "only once that robot is lost; ask for another id, or for any free one"
+                )
+                raise ClaimRefused(ALIVE, message)
             if wanted is None:
                 free = [
                     rid

@@ -4,8 +4,8 @@ One `WorldServer` owns a `World` and a zenoh session. It declares, under the run
 
 * the liveliness token `alive_world`, so robots notice when the world goes away;
 * the queryable `world_claim`: a `ClaimRequest` gets a `ClaimReply` (an id, the run's seed and the controller
-  parameters), or an error reply `<reason>: <detail>` (`agents.claims`: an id the scenario does not have, no
-  free id, the run finishing);
+  parameters), or an error reply `<reason>: <detail>` (`agents.claims`: an id the scenario does not have, the id
+  of a robot that is alive, no free id, the run finishing);
 * a liveliness subscriber on `alive_robots` (with history): robots come and go;
 * a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad).
 
@@ -17,8 +17,9 @@ JSON carries floats exactly.
 
 A robot whose token disappears is held still where it is (`World.set_active(id, False)`, event "robot_lost");
 when a token for its id reappears it is driven again (event "robot_joined"). The run ends on convergence, at the
-scenario's max time, or on SIGINT/SIGTERM; the event "finished" carries the summary (`world.monitor.RunSummary`
-with its `ServedRun`: the counts of rejected and late commands, and timing).
+scenario's max time, on SIGINT/SIGTERM, or when no robot has been alive for --start-timeout; the event "finished"
+carries the summary (`world.monitor.RunSummary` with its `ServedRun`: the counts of rejected and late commands,
+the robots alive at the end, and timing).
 
 The zenoh-free part, the world with its monitor and summary, is `world.loop.TickLoop`, which the in-process
 simulator runs too.
@@ -149,6 +150,7 @@ class WorldServer:
         self.lost_events = 0
         self.joined_events = 0
         self._rtt_samples: list[float] = []
+        self._alone_since: float | None = None  # since when no robot is alive (a realtime clock ticks on)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         rid = self.keys.robot_of(sample.key_expr)
@@ -260,7 +262,7 @@ class WorldServer:
         self._state_pub.put(encode(state), timestamp=self.session.new_timestamp())
 
     def _run(self) -> None:
-        """Tick until the run ends: converged, max time, stopped, or (lockstep) no robot came back."""
+        """Tick until the run ends: converged, max time, stopped, or no robot came back within --start-timeout."""
         world, clock = self.loop.world, self.clock
         while self.loop.running and not self.stop.is_set():
             self._apply_transitions()
@@ -269,6 +271,8 @@ class WorldServer:
                 if self._wait_for_return():
                     continue
                 return
+            if self._nobody_came_back(active):
+                return
             clock.begin(world.tick, active)
             self._publish_observations(active)
             commands = clock.collect(self.stop.is_set, self._apply_transitions)
@@ -276,6 +280,21 @@ class WorldServer:
                 return
             self._publish_state(self.loop.step(commands))
             clock.stepped()
+
+    def _nobody_came_back(self, active: list[int]) -> bool:
+        """A clock that ticks on with no robot alive (realtime): True once none has been for --start-timeout."""
+        if active:
+            self._alone_since = None
+            return False
+        timeout = self.options.start_timeout
+        if self._alone_since is None:
+            self._alone_since = time.monotonic()
+            self.log(f"no robot is alive; ticking on for up to {timeout:g} s for one to come back")
+            return False
+        if time.monotonic() - self._alone_since <= timeout:
+            return False
+        self.log(f"no robot came back within {timeout:g} s; ending the run")
+        return True
 
     def _wait_for_return(self) -> bool:
         """With no robot alive: wait up to --start-timeout for one to come back; False if none did (or a stop)."""
@@ -336,6 +355,7 @@ class WorldServer:
             self._run()
         wall = time.monotonic() - wall_start
         stopped = self.stop.is_set()
+        self._apply_transitions()  # a robot lost on the last tick is in the summary's counts
         if self.loop.converged:
             self._event("converged", detail={"convergence_time": self.loop.monitor.converged_at})
         report = self.loop.report(self._served(wall))
@@ -368,6 +388,7 @@ class WorldServer:
             missed_ticks=missed,
             robots_lost=self.lost_events,
             robots_joined=self.joined_events,
+            robots_alive_at_end=self.roster.alive(),
             timing=Timing(
                 wall_time=wall,
                 ticks_per_second=ticks / wall if wall > 0 else None,

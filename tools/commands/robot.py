@@ -19,7 +19,7 @@ from pathlib import Path
 
 import zenoh
 
-from agents.claims import NOTHING_TO_DO, UNKNOWN_ROBOT, read_id_file, write_id_file
+from agents.claims import ALIVE, NOTHING_TO_DO, UNKNOWN_ROBOT, read_id_file, write_id_file
 from agents.robot import ClaimError, RobotProcess, claim
 from agents.wire import ClaimReply, Keys, check_robot_id
 from tools.errors import BadInput, Failed
@@ -52,7 +52,7 @@ def _claim(session: zenoh.Session, keys: Keys, args: argparse.Namespace, stop: t
     try:
         granted = claim(session, keys, args.id or remembered, args.claim_timeout, stop)
     except ClaimError as error:
-        if remembered is None or error.reason != UNKNOWN_ROBOT:
+        if remembered is None or error.reason not in (UNKNOWN_ROBOT, ALIVE):
             raise
         granted = claim(session, keys, None, args.claim_timeout, stop)
     if args.id_file:
