@@ -6,9 +6,9 @@ import dataclasses
 import json
 
 import pytest
-from tools.sim import simulate
 
 from agents import wire
+from tools.inprocess import simulate
 from world import scenario as sc
 from world.monitor import Percentiles, RunSummary, ServedRun, Timing, exit_status
 

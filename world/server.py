@@ -29,13 +29,12 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import sys
 import threading
 import time
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import zenoh
 
@@ -54,6 +53,7 @@ from agents.wire import (
     params_to_dict,
 )
 from world.clocks import CLOCKS, make_clock
+from world.log import Log, Stream
 from world.loop import TickHook, TickLoop
 from world.monitor import Percentiles, RunSummary, ServedRun, Timing, exit_status
 from world.roster import ClaimRefused, Roster, ids_text
@@ -63,42 +63,10 @@ __all__ = ["CLOCKS", "ServerOptions", "WorldServer", "write_stats"]
 LEAVE_TIMEOUT = 3.0
 """Seconds the world waits, after "finished", for the robots to leave before it closes its session (so the event
 is not lost in a send queue that closes with the session)."""
-LOG_INTERVAL = 1.0
-"""At most one log line per second per kind of rejected message."""
 REJECT_REASONS = ("bad_key", "malformed", "id_mismatch", "unknown_robot", "non_finite")
 """Why a payload on a command key is rejected: the key names no robot id; the payload is not a valid command
 (decode raised WireError: garbage, wrong types, NaN, out-of-range values, another message type); the command's
 robot differs from the key's; the id is not a robot of this scenario; a non-finite value."""
-
-
-class Stream(Protocol):
-    """Where the server's log lines go: a text stream, or anything that writes text (a progress line)."""
-
-    def write(self, text: str, /) -> object: ...
-
-    def flush(self) -> object: ...
-
-
-class _Log:
-    """Lines on stderr prefixed "fallin world:", some rate-limited by kind."""
-
-    def __init__(self, stream: Stream) -> None:
-        self.stream = stream
-        self._last: dict[str, float] = {}
-        self._lock = threading.Lock()
-
-    def __call__(self, text: str) -> None:
-        with self._lock:
-            self.stream.write(f"fallin world: {text}\n")
-            self.stream.flush()
-
-    def limited(self, kind: str, text: str) -> None:
-        now = time.monotonic()
-        with self._lock:
-            if now - self._last.get(kind, -math.inf) < LOG_INTERVAL:
-                return
-            self._last[kind] = now
-        self(text)
 
 
 @dataclass(frozen=True)
@@ -129,7 +97,7 @@ class WorldServer:
         self.session = session
         self.stop = stop
         self.options = options
-        self.log = _Log(log)
+        self.log = Log("fallin world", log)
         self.loop = TickLoop(scenario, hooks)
         self.ids = self.loop.world.robot_ids
         self._params = params_to_dict(scenario.profile.controller)

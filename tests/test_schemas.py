@@ -6,10 +6,10 @@ import json
 from pathlib import Path
 
 import pytest
-from tools.schemas_cmd import SUFFIX, rendered
 
 from agents.wire import SCHEMAS
 from tools import cli
+from tools.commands.schemas import SUFFIX, rendered
 
 COMMITTED = Path(__file__).resolve().parent.parent / "docs" / "schemas"
 
