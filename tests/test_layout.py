@@ -114,3 +114,18 @@ def test_no_module_is_too_long(path):
         assert lines > MAX_LINES, f"{rel} is short now ({lines} lines): remove it from LONG_MODULES"
     else:
         assert lines <= MAX_LINES, f"{rel} has {lines} lines (at most {MAX_LINES})"
+
+
+MAX_FUNCTION_LINES = 60
+
+
+@pytest.mark.parametrize("path", modules(), ids=lambda path: path.relative_to(ROOT).as_posix())
+def test_no_function_is_too_long(path):
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    functions = [node for node in ast.walk(tree) if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)]
+    long = [
+        f"{node.name} ({node.end_lineno - node.lineno + 1} lines, from line {node.lineno})"
+        for node in functions
+        if node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES
+    ]
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines: {long}"

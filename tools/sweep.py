@@ -24,6 +24,7 @@ from importlib import metadata
 from multiprocessing import get_context
 from typing import Any
 
+from tools.errors import BadInput
 from tools.inprocess import simulate
 from world import scenario as scenarios
 
@@ -32,7 +33,7 @@ _FLAGGED = {"profile": "--profile", "seed": "--seed-base", "max_time": "--max-ti
 Setting = tuple[str, Any]
 
 
-class SweepError(ValueError):
+class SweepError(BadInput, ValueError):
     """Bad sweep input (a list, a setting, a results file), with a message a user can act on."""
 
 

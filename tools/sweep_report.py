@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from tools.sweep import SweepError
+from tools.terminal import table
 from world.monitor import nearest_rank
 
 Z95 = 1.959963984540054  # the 0.975 quantile of the standard normal: a two-sided 95% interval
@@ -97,17 +98,6 @@ def _number(value: float | None, digits: int = 1) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
-def table(headers: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
-    """Plain text: the first column flush left, the others right."""
-    lines = [list(headers), *(list(row) for row in rows)]
-    widths = [max(len(line[i]) for line in lines) for i in range(len(headers))]
-    render = [
-        "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True)))
-        for line in lines
-    ]
-    return "\n".join([render[0], "  ".join("-" * w for w in widths), *render[1:]])
-
-
 def _cells(stats: Stats) -> list[str]:
     ratio = None
     if stats.time_median is not None and stats.bound_median:
@@ -133,7 +123,7 @@ def report(document: Mapping[str, Any]) -> str:
     for condition in document["conditions"]:
         label = condition.get("label") or "default"
         rows.append([f"n={condition['robots']} {label}", *_cells(Stats.of(condition["runs"]))])
-    return table(["condition", *HEADERS], rows)
+    return table(["condition", *HEADERS], rows, left=1)
 
 
 def _constants(document: Mapping[str, Any]) -> dict[str, Any]:
@@ -177,7 +167,7 @@ def compare(a: Mapping[str, Any], b: Mapping[str, Any], names: tuple[str, str] =
     for column in ("success", "t med (s)", "set err (m)"):
         headers += [f"{names[0]} {column}", f"{names[1]} {column}"]
     headers.append(f"t {names[1]}/{names[0]}")
-    return "\n".join([*header, "", table(headers, rows)])
+    return "\n".join([*header, "", table(headers, rows, left=1)])
 
 
 def _pair(sa: Stats | None, sb: Stats | None) -> list[str]:

@@ -18,6 +18,7 @@ import time
 from typing import Any, TextIO
 
 from tools import sweep, sweep_report
+from tools.errors import Failed
 from world import scenario as scenarios
 
 
@@ -136,12 +137,8 @@ def run(args: argparse.Namespace) -> int:
                 results = sweep.run_local(jobs, min(args.jobs, len(jobs)), bar)
         finally:
             bar.close()
-    except sweep.SweepError as error:
-        print(f"fallin sweep: {error}", file=sys.stderr)
-        return 2
     except ConnectionError as error:
-        print(f"fallin sweep: {error}", file=sys.stderr)
-        return 1
+        raise Failed(str(error)) from None
     document = sweep.results_document(spec, jobs, results, sys.argv)
     try:
         if args.out:
@@ -150,7 +147,6 @@ def run(args: argparse.Namespace) -> int:
         if args.plot:
             sweep_report.plot([document], args.plot)
     except OSError as error:
-        print(f"fallin sweep: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
-        return 1
+        raise Failed(f"cannot write {error.filename}: {error.strerror}") from None
     print(sweep_report.report(document))
     return 0
