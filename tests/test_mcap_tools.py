@@ -465,5 +465,3 @@ def test_recording_a_fallin_run(tmp_path):
         times = [(message.publish_time, message.log_time) for _, _, message in make_reader(stream).iter_messages()]
     assert times and all(publish <= log + 5_000_000 for publish, log in times)
     assert sum(publish != log for publish, log in times) > 0.9 * len(times)
-
-

@@ -286,9 +286,7 @@ def test_bad_inputs_raise_elsewhere() -> None:
         ["1,2", "--offdiag", "1,2,3"],
     ],
 )
-def test_cli_bad_input_exits_2(
-    argv: list[str], capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_cli_bad_input_exits_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["sorter", *argv]) == 2
     captured = capsys.readouterr()
     assert captured.out == ""
