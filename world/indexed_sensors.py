@@ -1,0 +1,108 @@
+"""The sensor phase on the spatial index: poses in, fiducial readings and laser ranges out.
+
+What `World` computes with dense n x n matrices, computed from the pairs within range (`world.spatial`), with
+noise drawn only for the readings that exist (`world.keyed_noise`). Visibility and laser ranges equal the dense
+code's; the noise has the same distribution but other values, since it is keyed by (seed, tick, viewer id,
+target id) rather than drawn from one generator stream.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from world import geometry, keyed_noise, occlusion, spatial
+from world.scenario import BodyParams, SensorParams
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+class FiducialReadings(NamedTuple):
+    """The fiducial readings of one tick, sorted by (viewer, target) index: target is seen by viewer at
+    `range` m (noisy, >= 0) and `bearing` rad (noisy, in the viewer's frame, wrapped to (-pi, pi])."""
+
+    viewer: IntArray
+    target: IntArray
+    range: FloatArray
+    bearing: FloatArray
+
+
+def visible_pairs(
+    positions: FloatArray, headings: FloatArray, sensors: SensorParams, body: BodyParams
+) -> FiducialReadings:
+    """The readings the fiducial finder takes, without noise (true range and bearing), sorted by (viewer,
+    target): the pairs within range, inside the field of view and, with occlusion on, with no third body on
+    the segment between the two centres."""
+    n = len(positions)
+    near = spatial.pairs_within(positions, sensors.fiducial_range)
+    keep = np.ones(near.viewer.size, dtype=bool)
+    if sensors.fiducial_fov < 2 * math.pi:
+        keep &= np.abs(spatial.bearings(near, headings)) <= sensors.fiducial_fov / 2
+    if sensors.occlusion and n >= 3:
+        half = near.half
+        # One test per unordered pair that either end wants to see: occlusion is symmetric.
+        wanted = np.flatnonzero(keep[:half] | keep[half:])
+        blocked = wanted[occlusion.occluded(positions, headings, near, wanted, body.length, body.width)]
+        keep[blocked] = False
+        keep[blocked + half] = False
+    chosen = np.flatnonzero(keep)
+    chosen = chosen[np.argsort(near.viewer[chosen] * n + near.target[chosen])]
+    return FiducialReadings(
+        near.viewer[chosen], near.target[chosen], near.dist[chosen], spatial.bearings(near, headings, chosen)
+    )
+
+
+def fiducials(
+    positions: ArrayLike,
+    headings: ArrayLike,
+    ids: ArrayLike,
+    tick: int,
+    seed: int,
+    sensors: SensorParams,
+    body: BodyParams,
+) -> FiducialReadings:
+    """Every fiducial reading of one tick. `ids` (robot ids, in [0, 2**31)) and (seed, tick) key the noise."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    heads = np.asarray(headings, dtype=np.float64).reshape(-1)
+    robot_ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    if robot_ids.shape != heads.shape or len(pos) != heads.size:
+        raise ValueError(f"need one position, heading and id per robot, got {len(pos)}, {heads.size}, {robot_ids.size}")
+    true = visible_pairs(pos, heads, sensors, body)
+    seen_by, seen = robot_ids[true.viewer], robot_ids[true.target]
+    range_noise = keyed_noise.uniform_noise(seed, tick, seen_by, seen, keyed_noise.RANGE_STREAM, sensors.range_noise)
+    bearing_noise = keyed_noise.uniform_noise(
+        seed, tick, seen_by, seen, keyed_noise.BEARING_STREAM, sensors.bearing_noise
+    )
+    ranges = np.maximum(true.range + range_noise, 0.0)
+    noisy_bearing = np.asarray(geometry.wrap_angle(true.bearing + bearing_noise))
+    return FiducialReadings(true.viewer, true.target, ranges, noisy_bearing)
+
+
+def laser(positions: ArrayLike, headings: ArrayLike, sensors: SensorParams, body: BodyParams) -> FloatArray:
+    """(n, laser_samples): every robot's laser ranges, math.inf beyond laser_range."""
+    return spatial.laser_ranges(
+        np.asarray(positions, dtype=np.float64).reshape(-1, 2),
+        np.asarray(headings, dtype=np.float64).reshape(-1),
+        sensors.laser_fov,
+        sensors.laser_samples,
+        sensors.laser_range,
+        body.length,
+        body.width,
+    )
+
+
+def closest_distance(positions: ArrayLike, radius: float) -> float:
+    """The smallest centre-to-centre distance between two robots (math.inf with fewer than two): from the
+    pairs within `radius` when there are any, else (every robot more than `radius` from every other) from all
+    pairs."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    if len(pos) < 2:
+        return math.inf
+    near = spatial.pairs_within(pos, radius)
+    if near.dist.size == 0:
+        near = spatial.pairs_within(pos, math.inf)
+    return float(near.dist.min())

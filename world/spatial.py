@@ -1,0 +1,192 @@
+"""Sensors whose cost grows with the neighbours, not with n^2: a uniform grid over the robots' centres and the
+fiducial range query, occlusion test and laser that use it.
+
+Each function is pure (poses in, readings out) and gives exactly what the dense all-pairs code gives: the same
+pairs, the same floats (every distance, bearing and hit is computed by the same element-wise expression on the
+same two bodies) and the same visibility. The index only decides which pairs reach those expressions, and it
+always passes a superset of the pairs the dense code could accept:
+
+- range pairs: a grid of cells a little wider than radius / 2, each robot looking at the 5 x 5 cells around its
+  own (`pairs_within`);
+- occlusion: first each pair's two most likely blockers (the bodies next to the far end in the near end's
+  bearing order, which settles a line of robots at once); then, for the pairs still open, every body whose centre
+  lies within a half-diagonal of the segment, found column by column along the segment's major axis
+  (`occluded`);
+- laser: the pairs within laser range + a half-diagonal, then the same run of beams per pair as the dense laser
+  (`laser_ranges`).
+
+Indices are positions in the pose arrays (0..n-1); robot ids only matter for the noise (`world.keyed_noise`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from world import geometry
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+GRID_REACH = 2  # cells each side a range query looks at: cell = radius / GRID_REACH
+DENSE_BELOW = 48  # below this many robots the all-pairs matrix is cheaper than the grid
+# Slack (m) on every cull so that rounding in the cull can never drop a pair the exact test would accept.
+SLACK = 1e-6
+
+
+class Pairs(NamedTuple):
+    """Directed pairs (viewer i, target j), i != j: dx = x[j] - x[i], dy = y[j] - y[i], dist = hypot(dx, dy)
+    (the dense code's expressions). The first half are the pairs with i < j, the second half the same pairs
+    reversed in the same order, so the reverse of pair k is pair (k + half) % size."""
+
+    viewer: IntArray
+    target: IntArray
+    dx: FloatArray
+    dy: FloatArray
+    dist: FloatArray
+    radius: float  # every pair within this distance is here
+
+    @property
+    def half(self) -> int:
+        return self.viewer.size // 2
+
+
+def _spread(owner: IntArray, lo: IntArray, count: IntArray) -> tuple[IntArray, IntArray]:
+    """Expand ranges: for each k, the positions lo[k] .. lo[k] + count[k] - 1, each tagged with owner[k]."""
+    total = int(count.sum())
+    if total == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    starts = np.cumsum(count) - count
+    return np.repeat(owner, count), np.repeat(lo - starts, count) + np.arange(total)
+
+
+def _make_pairs(positions: FloatArray, viewer: IntArray, target: IntArray, radius: float) -> Pairs:
+    """The candidate pairs with viewer < target that are within radius, and their reverses: x[i] - x[j] is
+    exactly -(x[j] - x[i]) and hypot ignores signs, so the reversed floats are the dense code's too."""
+    upper = viewer < target
+    viewer, target = viewer[upper], target[upper]
+    x, y = positions[:, 0], positions[:, 1]
+    dx = x[target] - x[viewer]
+    dy = y[target] - y[viewer]
+    dist = np.hypot(dx, dy)
+    keep = dist <= radius
+    viewer, target, dx, dy, dist = viewer[keep], target[keep], dx[keep], dy[keep], dist[keep]
+    return Pairs(
+        np.concatenate([viewer, target]),
+        np.concatenate([target, viewer]),
+        np.concatenate([dx, -dx]),
+        np.concatenate([dy, -dy]),
+        np.concatenate([dist, dist]),
+        radius,
+    )
+
+
+def pairs_within(positions: FloatArray, radius: float) -> Pairs:
+    """Every directed pair of distinct robots whose centres are at most `radius` apart (radius may be inf)."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    n = len(pos)
+    if not np.isfinite(pos).all():
+        raise ValueError("robot positions must be finite")
+    if n < 2 or not radius >= 0:
+        empty = np.zeros(0, np.int64)
+        return Pairs(empty, empty, *(np.zeros(0),) * 3, radius)
+    if n < DENSE_BELOW or not math.isfinite(radius):
+        viewer, target = np.nonzero(np.triu(np.ones((n, n), dtype=bool), 1))
+        return _make_pairs(pos, viewer, target, radius)
+    # Cells a hair wider than radius / GRID_REACH, so that any pair within radius is at most GRID_REACH cells
+    # apart on each axis even after rounding.
+    cell = max(radius, SLACK) / GRID_REACH * (1 + 1e-9)
+    ix = np.floor(pos[:, 0] / cell).astype(np.int64)
+    iy = np.floor(pos[:, 1] / cell).astype(np.int64)
+    ix -= ix.min()
+    iy -= iy.min()
+    k = GRID_REACH
+    row = int(ix.max()) + 2 * k + 1  # padded so a row's window never spills into the next row
+    key = iy * row + ix + k
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    # Each pair once: from the robot in the lower row, or within one row from the robot in the left cell, or
+    # within one cell from the robot of lower index. So each robot looks at its own cell and the k to its right,
+    # and at 2k + 1 cells in each of the k rows above.
+    shift = np.arange(0, k + 1) * row
+    window = (shift[:, None] + sorted_key[None, :]).ravel()  # row by row: sorted runs search fast
+    left = np.repeat(np.where(shift == 0, 0, -k), n)
+    lo = np.searchsorted(sorted_key, window + left, side="left")
+    hi = np.searchsorted(sorted_key, window + k, side="right")
+    owner, position = _spread(np.tile(order, k + 1), lo, hi - lo)
+    other = order[position]
+    once = (key[owner] != key[other]) | (owner < other)
+    owner, other = owner[once], other[once]
+    return _make_pairs(pos, np.minimum(owner, other), np.maximum(owner, other), radius)
+
+
+def bearings(pairs: Pairs, headings: FloatArray, which: IntArray | slice = slice(None)) -> FloatArray:
+    """The bearings of pairs[which]'s targets in their viewers' frames, wrapped to (-pi, pi] (the dense
+    expression)."""
+    dy, dx, viewer = pairs.dy[which], pairs.dx[which], pairs.viewer[which]
+    return np.asarray(geometry.wrap_angle(np.arctan2(dy, dx) - headings[viewer]))
+
+
+def laser_angles(fov: float, samples: int) -> tuple[FloatArray, float]:
+    """The laser's beam angles in the body frame (-fov / 2 .. fov / 2) and the step between them."""
+    increment = fov / (samples - 1)
+    return -fov / 2 + np.arange(samples) * increment, increment
+
+
+def _beams(
+    dist: FloatArray, bearing: FloatArray, angles: FloatArray, increment: float, reach: float
+) -> tuple[IntArray, IntArray]:
+    """(pair, beam) for the beams that can meet each pair's target: a beam can only hit a box if it passes within
+    `reach` of the box's centre, so the run of beams within asin(reach / d) of the target's bearing (and of the
+    bearing +-2 pi, for a wide laser); every beam when the viewer is within reach of the target."""
+    samples = angles.size
+    inside = dist <= reach
+    with np.errstate(divide="ignore"):
+        half = np.arcsin(np.minimum(1.0, reach / dist)) / increment
+    first, count = [], []
+    for shift in (0.0, 2 * math.pi, -2 * math.pi):
+        centre = (bearing + shift - angles[0]) / increment
+        lo = np.maximum(np.ceil(centre - half - 1e-9), 0).astype(np.int64)
+        hi = np.minimum(np.floor(centre + half + 1e-9), samples - 1).astype(np.int64)
+        if shift == 0.0:
+            lo = np.where(inside, 0, lo)
+            hi = np.where(inside, samples - 1, hi)
+        else:
+            hi = np.where(inside, -1, hi)
+        first.append(lo)
+        count.append(np.maximum(hi - lo + 1, 0))
+    owner = np.tile(np.arange(dist.size), 3)
+    pair, position = _spread(owner, np.concatenate(first), np.concatenate(count))
+    return pair, position
+
+
+def laser_ranges(
+    positions: FloatArray,
+    headings: FloatArray,
+    fov: float,
+    samples: int,
+    laser_range: float,
+    length: float,
+    width: float,
+) -> FloatArray:
+    """(n, samples): each robot's laser, the distance along every beam from its centre to the nearest other body
+    box, math.inf beyond laser_range (the dense laser's floats)."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    heads = np.asarray(headings, dtype=np.float64).reshape(-1)
+    angles, increment = laser_angles(fov, samples)
+    ranges = np.full((len(pos), samples), np.inf)
+    reach = math.hypot(length, width) / 2
+    near = pairs_within(pos, laser_range + reach)
+    if near.viewer.size:
+        pair, beam = _beams(near.dist, bearings(near, heads), angles, increment, reach)
+        v, tg = near.viewer[pair], near.target[pair]
+        hits = geometry.ray_box_distance(
+            pos[v, 0], pos[v, 1], heads[v] + angles[beam], pos[tg, 0], pos[tg, 1], heads[tg], length, width
+        )
+        np.minimum.at(ranges, (v, beam), hits)
+    ranges[ranges > laser_range] = np.inf
+    return ranges
