@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agents.wire import Fiducial, LaserScan, Observation
 from world import geometry, keyed_noise, occlusion, spatial
 from world.scenario import BodyParams, SensorParams
 
@@ -106,3 +107,47 @@ def closest_distance(positions: ArrayLike, radius: float) -> float:
     if near.dist.size == 0:
         near = spatial.pairs_within(pos, math.inf)
     return float(near.dist.min())
+
+
+def observations(
+    positions: ArrayLike,
+    headings: ArrayLike,
+    ids: tuple[int, ...],
+    tick: int,
+    t: float,
+    seed: int,
+    sensors: SensorParams,
+    body: BodyParams,
+) -> dict[int, Observation]:
+    """The observations of one tick, by robot id, shaped as the dense sensor phase shapes them: each robot's
+    fiducials in index order (id order when `ids` ascend), its laser if the profile has one."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    heads = np.asarray(headings, dtype=np.float64).reshape(-1)
+    readings = fiducials(pos, heads, ids, tick, seed, sensors, body)
+    # Each viewer's readings are one run of the sorted arrays.
+    bounds = np.searchsorted(readings.viewer, np.arange(len(ids) + 1)).tolist()
+    seen = [ids[j] for j in readings.target.tolist()]
+    ranges, bearing_list = readings.range.tolist(), readings.bearing.tolist()
+    scans = None
+    if sensors.laser:
+        scans = laser(pos, heads, sensors, body).tolist()
+        angles, increment = spatial.laser_angles(sensors.laser_fov, sensors.laser_samples)
+        angle_min = float(angles[0])
+    heading_list = np.asarray(geometry.wrap_angle(heads)).reshape(-1).tolist()
+    y_list = pos[:, 1].tolist()
+    result = {}
+    for k, rid in enumerate(ids):
+        lo, hi = bounds[k], bounds[k + 1]
+        scan = None
+        if scans is not None:
+            scan = LaserScan(angle_min, increment, sensors.laser_range, tuple(scans[k]))
+        result[rid] = Observation(
+            robot=rid,
+            tick=tick,
+            t=t,
+            y=y_list[k],
+            heading=heading_list[k],
+            fiducials=tuple(map(Fiducial, seen[lo:hi], ranges[lo:hi], bearing_list[lo:hi])),
+            laser=scan,
+        )
+    return result

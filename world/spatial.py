@@ -65,8 +65,9 @@ def _spread(owner: IntArray, lo: IntArray, count: IntArray) -> tuple[IntArray, I
 
 
 def _make_pairs(positions: FloatArray, viewer: IntArray, target: IntArray, radius: float) -> Pairs:
-    """The candidate pairs with viewer < target that are within radius, and their reverses: x[i] - x[j] is
-    exactly -(x[j] - x[i]) and hypot ignores signs, so the reversed floats are the dense code's too."""
+    """The candidate pairs with viewer < target that are within radius, and their reverses. The reverses'
+    differences are subtracted again rather than negated (x - x is +0, its negation -0, and arctan2 tells them
+    apart); hypot ignores signs, so their distances are the same floats."""
     upper = viewer < target
     viewer, target = viewer[upper], target[upper]
     x, y = positions[:, 0], positions[:, 1]
@@ -78,8 +79,8 @@ def _make_pairs(positions: FloatArray, viewer: IntArray, target: IntArray, radiu
     return Pairs(
         np.concatenate([viewer, target]),
         np.concatenate([target, viewer]),
-        np.concatenate([dx, -dx]),
-        np.concatenate([dy, -dy]),
+        np.concatenate([dx, x[viewer] - x[target]]),
+        np.concatenate([dy, y[viewer] - y[target]]),
         np.concatenate([dist, dist]),
         radius,
     )
