@@ -24,6 +24,7 @@ import numpy as np
 from world import geometry
 from world.spatial import SLACK, BoolArray, FloatArray, IntArray, Pairs, _spread
 
+ALL_BODIES_BELOW = 20_000  # (pair, body) tests below which the stages cost more than testing every body
 STRIP_WIDTH = 3.0  # m, width of the columns of stage 3
 LONG_SEGMENT = 4.0  # m, shortest segment for stage 2 (needs d / 2 - reach > reach)
 TIE_BREAK_CAP = 1000.0  # m: the bearing keys carry min(dist, cap) * 1e-9 to break ties by distance
@@ -196,6 +197,11 @@ def occluded(
         return np.zeros(which.size, dtype=bool)
     bodies = _bodies(pos, np.asarray(headings, dtype=np.float64).reshape(-1), length, width)
     first, second = near.viewer[which], near.target[which]
+    if which.size * len(pos) <= ALL_BODIES_BELOW:  # few enough to test every body, as the dense code does
+        seg, m = np.repeat(np.arange(which.size), len(pos)), np.tile(np.arange(len(pos)), which.size)
+        blocked = np.zeros(which.size, dtype=bool)
+        blocked[seg[_blocks(bodies, first[seg], second[seg], m)]] = True
+        return blocked
     by = _bearing_order(near)
     blocked = _likely_blockers(bodies, near, which, by)
     reach = math.hypot(length, width) / 2 + SLACK

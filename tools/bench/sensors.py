@@ -1,0 +1,228 @@
+"""The world's sensor phase, dense against indexed, in one process on one core.
+
+    python -m tools.bench.sensors [--sizes 10,100,256,1000] [--layouts line,spread] [--repeat 5] [--json]
+
+For each layout and n it times one tick's observations (fiducials with range, field of view, occlusion and noise,
+and the laser, turned into Observation messages) from the lifelike profile (50 m fiducial range, 180-beam 8 m
+laser): the dense n x n computation of `World` (its `_sense`, on a World whose bodies are moved to the layout)
+beside `world.indexed_sensors.observations` on the same poses; the ratio is dense / indexed. Memory is the peak
+that tracemalloc sees during one call. `same` checks that both give the same visible pairs and laser ranges.
+`arrays ms` is the indexed phase without building the Observation messages (numpy arrays out): the messages
+are the same objects on both sides, and at n = 1000 they cost more than the sensing.
+
+Layouts: `line`, the random scenario's start (n robots on a 1 m grid in random order, all on one line: the most
+occlusion); `spread`, the swarm as a lifelike run spreads it (x on the grid +- 0.2 m, y normal with 3 m standard
+deviation, any heading; a 100-robot run measured 2-9 m).
+
+`--noise` adds the noise alone: per reading, the keyed hash against numpy's Philox keyed per reading, beside the
+dense phase's two n x n matrices of draws.
+
+Exit status: 0 measured, 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from world import indexed_sensors, keyed_noise
+from world import scenario as scenarios
+from world.world import NOISE_STREAM, World
+
+DEFAULT_SIZES = (10, 100, 256, 1000)
+DEFAULT_LAYOUTS = ("line", "spread")
+
+
+def layout(kind: str, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (positions (n, 2), headings (n,)) of one of the benchmark's layouts."""
+    rng = np.random.default_rng(seed)
+    x = rng.permutation(n).astype(np.float64)
+    if kind == "line":
+        return np.c_[x, np.full(n, 0.01)], np.full(n, math.pi / 2)
+    if kind == "spread":
+        return np.c_[x + rng.normal(0, 0.2, n), rng.normal(0, 3.0, n)], rng.uniform(-math.pi, math.pi, n)
+    raise ValueError(f"unknown layout {kind!r}: choose from {', '.join(DEFAULT_LAYOUTS)}")
+
+
+def dense_world(n: int, pos: np.ndarray, head: np.ndarray) -> World:
+    """A lifelike random-scenario World whose bodies stand at the given poses."""
+    world = World(scenarios.load("random", robots=n, seed=1))
+    for body, (x, y), h in zip(world._bodies, pos.tolist(), head.tolist(), strict=True):
+        body.position = (x, y)
+        body.angle = h
+    return world
+
+
+def timed(call: Callable[[], Any], repeat: int) -> tuple[float, float, Any]:
+    """(best, median) seconds over `repeat` calls after one untimed warm-up, and the last result."""
+    result = call()
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        result = call()
+        times.append(time.perf_counter() - start)
+    return min(times), statistics.median(times), result
+
+
+def peak_bytes(call: Callable[[], Any]) -> int:
+    tracemalloc.start()
+    try:
+        call()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def same_readings(dense: dict, indexed: dict) -> bool:
+    for rid, a in dense.items():
+        b = indexed[rid]
+        if [f.id for f in a.fiducials] != [f.id for f in b.fiducials]:
+            return False
+        if not np.allclose(a.laser.ranges, b.laser.ranges, rtol=0, atol=1e-9):
+            return False
+    return True
+
+
+def measure_sensors(kind: str, n: int, repeat: int) -> dict[str, Any]:
+    pos, head = layout(kind, n, seed=n)
+    world = dense_world(n, pos, head)
+    scenario = world.scenario
+    sensors, body, ids = scenario.profile.sensors, scenario.profile.body, world.robot_ids
+
+    def arrays() -> None:
+        indexed_sensors.closest_distance(pos, sensors.laser_range)  # the dense phase updates closest_approach
+        indexed_sensors.fiducials(pos, head, ids, 0, scenario.seed, sensors, body)
+        indexed_sensors.laser(pos, head, sensors, body)
+
+    def indexed() -> dict:
+        indexed_sensors.closest_distance(pos, sensors.laser_range)
+        return indexed_sensors.observations(pos, head, ids, 0, 0.0, scenario.seed, sensors, body)
+
+    dense_best, dense_median, dense_obs = timed(world._sense, repeat)
+    arrays_best, _, _ = timed(arrays, repeat)
+    index_best, index_median, index_obs = timed(indexed, repeat)
+    return {
+        "layout": kind,
+        "n": n,
+        "readings": sum(len(o.fiducials) for o in index_obs.values()),
+        "dense_ms": dense_best * 1e3,
+        "dense_median_ms": dense_median * 1e3,
+        "indexed_arrays_ms": arrays_best * 1e3,
+        "indexed_ms": index_best * 1e3,
+        "indexed_median_ms": index_median * 1e3,
+        "speedup": dense_best / index_best,
+        "dense_peak_mb": peak_bytes(world._sense) / 1e6,
+        "indexed_peak_mb": peak_bytes(indexed) / 1e6,
+        "same": same_readings(dense_obs, index_obs),
+    }
+
+
+def measure_noise(readings: int, n_dense: int, repeat: int) -> list[dict[str, Any]]:
+    """Cost per reading of each way of drawing the range and bearing noise of `readings` readings."""
+    rng = np.random.default_rng(0)
+    viewer = rng.integers(1, n_dense + 1, readings)
+    target = rng.integers(1, n_dense + 1, readings)
+
+    def keyed() -> None:
+        for stream in (keyed_noise.RANGE_STREAM, keyed_noise.BEARING_STREAM):
+            keyed_noise.uniform_noise(1, 12, viewer, target, stream, 0.015)
+
+    philox_count = min(readings, 5000)  # one generator per reading: slow, so time fewer and scale
+
+    def philox() -> None:
+        for v, t in zip(viewer[:philox_count].tolist(), target[:philox_count].tolist(), strict=True):
+            np.random.Generator(np.random.Philox(key=[1 << 32 | 12, v << 32 | t])).uniform(-0.015, 0.015, 2)
+
+    generator = np.random.default_rng(np.random.SeedSequence([1, NOISE_STREAM]))
+
+    def dense() -> None:
+        generator.uniform(-0.015, 0.015, size=(n_dense, n_dense))
+        generator.uniform(-0.015, 0.015, size=(n_dense, n_dense))
+
+    rows = []
+    for name, call, count in (
+        (f"dense: two {n_dense} x {n_dense} matrices", dense, readings),
+        ("keyed hash (SplitMix64), vectorised", keyed, readings),
+        ("numpy Philox keyed per reading", philox, philox_count),
+    ):
+        best, _, _ = timed(call, repeat)
+        rows.append({"method": name, "us_per_tick": best * 1e6 * readings / count, "readings": readings})
+    for row in rows:
+        row["ratio"] = row["us_per_tick"] / rows[0]["us_per_tick"]
+    return rows
+
+
+def format_tables(rows: list[dict[str, Any]], noise: list[dict[str, Any]]) -> str:
+    lines = [
+        f"{'layout':<7} {'n':>5} {'readings':>8} {'dense ms':>9} {'arrays ms':>9} {'indexed ms':>10} {'speed-up':>8} "
+        f"{'dense MB':>8} {'indexed MB':>10} {'same':>5}"
+    ]
+    for r in rows:
+        lines.append(
+            f"{r['layout']:<7} {r['n']:>5} {r['readings']:>8} {r['dense_ms']:>9.2f} {r['indexed_arrays_ms']:>9.2f} "
+            f"{r['indexed_ms']:>10.2f} "
+            f"{r['speedup']:>7.1f}x {r['dense_peak_mb']:>8.1f} {r['indexed_peak_mb']:>10.1f} {r['same']!s:>5}"
+        )
+    if noise:
+        lines += ["", f"noise for {noise[0]['readings']} readings (range + bearing), against the dense draws"]
+        lines.append(f"{'method':<40} {'us':>10} {'ratio':>7}")
+        lines += [f"{r['method']:<40} {r['us_per_tick']:>10.0f} {r['ratio']:>6.2f}x" for r in noise]
+    return "\n".join(lines)
+
+
+def parse_list(text: str, cast: Callable[[str], Any]) -> list[Any]:
+    return [cast(part) for part in text.split(",") if part.strip()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m tools.bench.sensors",
+        description=(__doc__ or "").strip(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)), help="robot counts (default %(default)s)")
+    parser.add_argument("--layouts", default=",".join(DEFAULT_LAYOUTS), help="line, spread (default %(default)s)")
+    parser.add_argument("--repeat", type=int, default=5, help="timed calls per row; the best is shown (default 5)")
+    parser.add_argument("--noise", action="store_true", help="also time the noise draws alone")
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    args = parser.parse_args(argv)
+    try:
+        sizes = parse_list(args.sizes, int)
+        kinds = parse_list(args.layouts, str)
+        for kind in kinds:
+            layout(kind, 1, 0)
+    except ValueError as exc:
+        print(f"bench: {exc}", file=sys.stderr)
+        return 2
+    if args.repeat < 1 or not sizes or min(sizes) < 1:
+        print("bench: --repeat and every size must be >= 1", file=sys.stderr)
+        return 2
+    rows = []
+    for kind in kinds:
+        for n in sizes:
+            print(f"bench: {kind} n={n} ...", file=sys.stderr, flush=True)
+            rows.append(measure_sensors(kind, n, args.repeat))
+    noise = []
+    if args.noise:
+        readings = max((r["readings"] for r in rows), default=40_000) or 1
+        noise = measure_noise(readings, max(sizes), args.repeat)
+    if args.json:
+        print(json.dumps({"cpus": os.cpu_count(), "sensors": rows, "noise": noise}, indent=2))
+    else:
+        print(f"sensor phase per tick, lifelike profile, one process ({os.cpu_count()} CPUs); best of {args.repeat}")
+        print(format_tables(rows, noise))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
