@@ -217,3 +217,28 @@ def test_equals_the_world_on_a_driven_swarm() -> None:
             b.laser.range_max,
         )
         np.testing.assert_allclose(a.laser.ranges, b.laser.ranges, rtol=0, atol=1e-9)
+
+
+def test_kernels_give_geometrys_floats() -> None:
+    """The indexed kernels look cosines up instead of computing them again; the floats must not change."""
+    from world import occlusion
+
+    rng = np.random.default_rng(9)
+    n = 400
+    pos, head = rng.uniform(-5, 5, (n, 2)), rng.uniform(-7, 7, n)
+    v, t = rng.integers(0, n, 5000), rng.integers(0, n, 5000)
+    angle = rng.uniform(-7, 7, 5000)
+    rays = spatial._ray_hits(pos, np.cos(head), np.sin(head), v, angle, t, BODY.length, BODY.width)
+    expected = geometry.ray_box_distance(
+        pos[v, 0], pos[v, 1], angle, pos[t, 0], pos[t, 1], head[t], BODY.length, BODY.width
+    )
+    assert np.isfinite(rays).sum() > 100
+    assert rays.tolist() == expected.tolist()
+    m = rng.integers(0, n, 5000)
+    bodies = occlusion._bodies(pos, head, BODY.length, BODY.width)
+    hits = occlusion._segment_hits(bodies, v, t, m)
+    expected_hits = geometry.segment_hits_box(
+        pos[v, 0], pos[v, 1], pos[t, 0], pos[t, 1], pos[m, 0], pos[m, 1], head[m], BODY.length, BODY.width
+    )
+    assert hits.sum() > 100
+    assert hits.tolist() == expected_hits.tolist()

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from world import geometry
-from world.spatial import SLACK, BoolArray, FloatArray, IntArray, Pairs, _spread
+from world.spatial import SLACK, BoolArray, FloatArray, IntArray, Pairs, spread
 
 ALL_BODIES_BELOW = 20_000  # (pair, body) tests below which the stages cost more than testing every body
 STRIP_WIDTH = 3.0  # m, width of the columns of stage 3
@@ -107,7 +107,7 @@ def _bearing_order(near: Pairs) -> _BearingOrder:
     return _BearingOrder(bearing, order, rank, key[order])
 
 
-def _likely_blockers(bodies: _Bodies, near: Pairs, which: IntArray, by: _BearingOrder) -> BoolArray:
+def _likely_blockers(bodies: _Bodies, near: Pairs, which: IntArray, by: _BearingOrder, reach: float) -> BoolArray:
     """Test each near pair of `which` (a < b) against the bodies beside its ends in bearing order: in a's
     order of world bearing (ties by distance) the ones just before and after b, then the same in b's order.
     On a line of robots the first of these, the robot just before b, settles the pair. Each round tests only
@@ -118,8 +118,9 @@ def _likely_blockers(bodies: _Bodies, near: Pairs, which: IntArray, by: _Bearing
     for reverse, step in ((0, -1), (0, 1), (near.half, -1), (near.half, 1)):
         directed = which[todo] + reverse
         beside = order[np.clip(rank[directed] + step, 0, order.size - 1)]
-        same_viewer = near.viewer[beside] == near.viewer[directed]
-        pair, beside = todo[same_viewer], beside[same_viewer]
+        # Beside b in a's order and no farther from a than b (a body beyond b cannot block a's view of it).
+        ok = (near.viewer[beside] == near.viewer[directed]) & (near.dist[beside] <= near.dist[directed] + reach)
+        pair, beside = todo[ok], beside[ok]
         pair = pair[_blocks(bodies, near.viewer[which[pair]], near.target[which[pair]], near.target[beside])]
         blocked[pair] = True
         todo = todo[~blocked[todo]]
@@ -127,26 +128,35 @@ def _likely_blockers(bodies: _Bodies, near: Pairs, which: IntArray, by: _Bearing
 
 
 def _window_candidates(near: Pairs, which: IntArray, by: _BearingOrder, reach: float) -> tuple[IntArray, IntArray]:
-    """Stage 2 for near pairs `which` (long segments of length d): from each end, its neighbours whose bearing
-    lies within asin(reach / (d / 2 - reach)) of the other end's. Returns (index into which, body)."""
+    """Stage 2 for near pairs `which` (long segments of length d): from each end, its neighbours at distances
+    d / 2 - reach to d + reach whose bearing lies within asin(reach / (d / 2 - reach)) of the other end's.
+    Returns (index into which, body)."""
     directed = np.concatenate([which, which + near.half])
     owner = np.tile(np.arange(which.size), 2)
+    d = np.tile(near.dist[which], 2)
     alpha = np.arcsin(np.minimum(1.0, reach / (near.dist[directed] / 2 - reach))) + ANGLE_SLACK
     theta = by.bearing[directed]
     base = near.viewer[directed] * 8.0 + 4.0
-    lo_keys, hi_keys, owners = [], [], []
+    lo_keys, hi_keys, owners, spans = [], [], [], []
     for shift in (0.0, 2 * math.pi, -2 * math.pi):
         # The window itself, and its part beyond -pi or pi, wrapped round, where there is one.
         w = slice(None) if shift == 0.0 else np.flatnonzero(np.abs(theta + shift) - alpha <= math.pi)
         lo_keys.append(np.maximum(base[w] + (theta[w] + shift - alpha[w]), base[w] - (math.pi + ANGLE_SLACK)))
         hi_keys.append(np.minimum(base[w] + (theta[w] + shift + alpha[w]), base[w] + (math.pi + ANGLE_SLACK)))
         owners.append(owner[w])
+        spans.append(d[w])
     lo_key, hi_key, window_owner = np.concatenate(lo_keys), np.concatenate(hi_keys), np.concatenate(owners)
+    window_d = np.concatenate(spans)
     ascending = np.argsort(lo_key)  # searches over ascending keys run several times faster
     lo = np.searchsorted(by.key, lo_key[ascending], side="left")
     hi = np.searchsorted(by.key, hi_key[ascending], side="right")
-    seg, position = _spread(window_owner[ascending], lo, np.maximum(hi - lo, 0))
-    return seg, near.target[by.order[position]]
+    count = np.maximum(hi - lo, 0)
+    seg, position = spread(window_owner[ascending], lo, count)
+    candidate = by.order[position]
+    span = np.repeat(window_d[ascending], count)
+    # Only blockers between d / 2 - reach and d + reach from this end: the other end's view has the rest.
+    keep = (near.dist[candidate] >= span / 2 - reach - SLACK) & (near.dist[candidate] <= span + reach + SLACK)
+    return seg[keep], near.target[candidate[keep]]
 
 
 def _strip_candidates(
@@ -172,7 +182,7 @@ def _strip_candidates(
     c_lo = np.maximum(np.floor((ua - reach - slack) / STRIP_WIDTH) - col0, 0).astype(np.int64)
     c_hi = np.minimum(np.floor((ub + reach + slack) / STRIP_WIDTH) - col0, col.max()).astype(np.int64)
     by_start = np.argsort(c_lo, kind="stable")  # queries in near-ascending order search faster
-    seg, c = _spread(by_start, c_lo[by_start], np.maximum(c_hi - c_lo + 1, 0)[by_start])
+    seg, c = spread(by_start, c_lo[by_start], np.maximum(c_hi - c_lo + 1, 0)[by_start])
     left = (c + col0) * STRIP_WIDTH - reach - slack
     u_lo = np.clip(left, ua[seg], ub[seg])
     u_hi = np.clip(left + STRIP_WIDTH + 2 * (reach + slack), ua[seg], ub[seg])
@@ -181,7 +191,7 @@ def _strip_candidates(
     base = c * span - v0
     lo = np.searchsorted(sorted_key, base + np.minimum(v_at_lo, v_at_hi) - reach - slack, side="left")
     hi = np.searchsorted(sorted_key, base + np.maximum(v_at_lo, v_at_hi) + reach + slack, side="right")
-    owner, position = _spread(seg, lo, np.maximum(hi - lo, 0))
+    owner, position = spread(seg, lo, np.maximum(hi - lo, 0))
     return owner, order[position]
 
 
@@ -203,8 +213,8 @@ def occluded(
         blocked[seg[_blocks(bodies, first[seg], second[seg], m)]] = True
         return blocked
     by = _bearing_order(near)
-    blocked = _likely_blockers(bodies, near, which, by)
     reach = math.hypot(length, width) / 2 + SLACK
+    blocked = _likely_blockers(bodies, near, which, by, reach)
     still_open = np.flatnonzero(~blocked)
     d = near.dist[which[still_open]]
     long = (d >= LONG_SEGMENT) & (d <= near.radius - 2 * reach)

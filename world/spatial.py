@@ -1,21 +1,19 @@
-"""Sensors whose cost grows with the neighbours, not with n^2: a uniform grid over the robots' centres and the
-fiducial range query, occlusion test and laser that use it.
+"""Sensors whose cost grows with the neighbours, not with n^2: a uniform grid over the robots' centres, the
+range query on it, and the laser that uses it (occlusion, the third sensor, is `world.occlusion`).
 
 Each function is pure (poses in, readings out) and gives exactly what the dense all-pairs code gives: the same
-pairs, the same floats (every distance, bearing and hit is computed by the same element-wise expression on the
-same two bodies) and the same visibility. The index only decides which pairs reach those expressions, and it
-always passes a superset of the pairs the dense code could accept:
+pairs and the same floats, because every distance, bearing and hit is computed by the same element-wise
+expression on the same two bodies (numpy's element-wise functions do not depend on where in an array an element
+sits; the tests pin this). The index only decides which pairs reach those expressions, and it always passes a
+superset of the pairs the dense code could accept:
 
-- range pairs: a grid of cells a little wider than radius / 2, each robot looking at the 5 x 5 cells around its
-  own (`pairs_within`);
-- occlusion: first each pair's two most likely blockers (the bodies next to the far end in the near end's
-  bearing order, which settles a line of robots at once); then, for the pairs still open, every body whose centre
-  lies within a half-diagonal of the segment, found column by column along the segment's major axis
-  (`occluded`);
-- laser: the pairs within laser range + a half-diagonal, then the same run of beams per pair as the dense laser
+- range pairs: cells a hair wider than radius / 2; each robot looks at its own cell and the ones to its right,
+  and at 5 cells in each of the 2 rows above, so each pair is found once (`pairs_within`);
+- laser: the pairs within laser range + a half-diagonal, then the dense laser's run of beams per pair
   (`laser_ranges`).
 
-Indices are positions in the pose arrays (0..n-1); robot ids only matter for the noise (`world.keyed_noise`).
+Below 48 robots, or with an infinite range, the all-pairs matrix is cheaper and is used. Indices are positions
+in the pose arrays (0..n-1); robot ids only matter for the noise (`world.keyed_noise`).
 """
 
 from __future__ import annotations
@@ -55,7 +53,7 @@ class Pairs(NamedTuple):
         return self.viewer.size // 2
 
 
-def _spread(owner: IntArray, lo: IntArray, count: IntArray) -> tuple[IntArray, IntArray]:
+def spread(owner: IntArray, lo: IntArray, count: IntArray) -> tuple[IntArray, IntArray]:
     """Expand ranges: for each k, the positions lo[k] .. lo[k] + count[k] - 1, each tagged with owner[k]."""
     total = int(count.sum())
     if total == 0:
@@ -118,7 +116,7 @@ def pairs_within(positions: FloatArray, radius: float) -> Pairs:
     left = np.repeat(np.where(shift == 0, 0, -k), n)
     lo = np.searchsorted(sorted_key, window + left, side="left")
     hi = np.searchsorted(sorted_key, window + k, side="right")
-    owner, position = _spread(np.tile(order, k + 1), lo, hi - lo)
+    owner, position = spread(np.tile(order, k + 1), lo, hi - lo)
     other = order[position]
     once = (key[owner] != key[other]) | (owner < other)
     owner, other = owner[once], other[once]
@@ -161,8 +159,31 @@ def _beams(
         first.append(lo)
         count.append(np.maximum(hi - lo + 1, 0))
     owner = np.tile(np.arange(dist.size), 3)
-    pair, position = _spread(owner, np.concatenate(first), np.concatenate(count))
+    pair, position = spread(owner, np.concatenate(first), np.concatenate(count))
     return pair, position
+
+
+def _ray_hits(
+    pos: FloatArray,
+    cos: FloatArray,
+    sin: FloatArray,
+    viewer: IntArray,
+    angle: FloatArray,
+    target: IntArray,
+    length: float,
+    width: float,
+) -> FloatArray:
+    """geometry.ray_box_distance from each viewer's centre along `angle` to the target's box, operation for
+    operation, with the targets' heading cosines and sines looked up (numpy's cos of an element does not
+    depend on the array it sits in, so the floats are the same)."""
+    c, s = cos[target], sin[target]
+    rx, ry = pos[viewer, 0] - pos[target, 0], pos[viewer, 1] - pos[target, 1]
+    dx, dy = np.cos(angle), np.sin(angle)
+    enter_u, leave_u = geometry._slab(c * rx + s * ry, c * dx + s * dy, np.asarray(length, dtype=np.float64) / 2.0)
+    enter_v, leave_v = geometry._slab(-s * rx + c * ry, -s * dx + c * dy, np.asarray(width, dtype=np.float64) / 2.0)
+    enter = np.maximum(np.maximum(enter_u, enter_v), 0.0)
+    leave = np.minimum(leave_u, leave_v)
+    return np.where(enter <= leave, enter, np.inf)
 
 
 def laser_ranges(
@@ -185,9 +206,8 @@ def laser_ranges(
     if near.viewer.size:
         pair, beam = _beams(near.dist, bearings(near, heads), angles, increment, reach)
         v, tg = near.viewer[pair], near.target[pair]
-        hits = geometry.ray_box_distance(
-            pos[v, 0], pos[v, 1], heads[v] + angles[beam], pos[tg, 0], pos[tg, 1], heads[tg], length, width
-        )
-        np.minimum.at(ranges, (v, beam), hits)
+        hits = _ray_hits(pos, np.cos(heads), np.sin(heads), v, heads[v] + angles[beam], tg, length, width)
+        close = np.flatnonzero(hits <= laser_range)  # the rest read inf anyway
+        np.minimum.at(ranges, (v[close], beam[close]), hits[close])
     ranges[ranges > laser_range] = np.inf
     return ranges
