@@ -67,13 +67,17 @@ def dense_laser(pos: np.ndarray, head: np.ndarray, sensors: SensorParams, body: 
 
 
 def layout(kind: str, n: int, seed: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Poses of n robots: a cluster of overlapping bodies, a line of touching ones, robots spaced at exactly
-    `scale` m (the range), or a swarm spread about a line as a lifelike run spreads it."""
+    """Poses of n robots: a cluster of overlapping bodies, a line of touching ones, a lattice of touching ones,
+    robots spaced at exactly `scale` m (the range), or a swarm spread about a line as a lifelike run spreads it."""
     rng = np.random.default_rng(seed)
     if kind == "cluster":
         return rng.uniform(0, scale, (n, 2)), rng.uniform(-4, 4, n)
     if kind == "touching":  # heading 90 degrees: bodies 0.38 m wide along x, edge to edge
         return np.c_[rng.permutation(n) * BODY.width, np.full(n, 0.01)], np.full(n, math.pi / 2)
+    if kind == "lattice":  # heading 0: boxes edge to edge and corner to corner, segments through corners
+        side = math.ceil(math.sqrt(n))
+        cells = rng.permutation(side**2)[:n]
+        return np.c_[(cells % side) * BODY.length, (cells // side) * BODY.width], np.zeros(n)
     if kind == "at_range":
         return np.c_[rng.permutation(n) * scale, rng.integers(0, 2, n) * scale], rng.uniform(-4, 4, n)
     return np.c_[rng.permutation(n) + rng.normal(0, 0.2, n), rng.normal(0, scale, n)], rng.uniform(-4, 4, n)
@@ -112,7 +116,7 @@ SENSORS = st.builds(
 
 @settings(max_examples=60)
 @given(
-    kind=st.sampled_from(["cluster", "touching", "at_range", "spread"]),
+    kind=st.sampled_from(["cluster", "touching", "lattice", "at_range", "spread"]),
     n=st.integers(1, 130),
     seed=st.integers(0, 2**32 - 1),
     scale=st.sampled_from([0.5, 3.0, 6.0]),
@@ -127,10 +131,10 @@ def test_indexed_sensors_equal_dense_on_random_layouts(
     check(pos, head, sensors)
 
 
-@pytest.mark.parametrize("kind", ["spread", "touching", "cluster"])
+@pytest.mark.parametrize("kind", ["spread", "touching", "cluster", "lattice"])
 def test_lifelike_swarm_of_300_equals_dense(kind: str) -> None:
     """Big enough for every stage of the occlusion search: long segments, the range shell, short segments."""
-    pos, head = layout(kind, 300, 11, {"spread": 3.0, "touching": 0.0, "cluster": 12.0}[kind])
+    pos, head = layout(kind, 300, 11, {"spread": 3.0, "touching": 0.0, "cluster": 12.0, "lattice": 0.0}[kind])
     check(pos, head, SensorParams(range_noise=0.0, bearing_noise=0.0))
 
 
