@@ -11,7 +11,6 @@ import pytest
 
 from world import indexed_sensors, keyed_noise
 from world.scenario import BodyParams, SensorParams
-from world.world import NOISE_STREAM
 
 HALF = 0.015
 
@@ -22,8 +21,9 @@ def keyed_sample(seed: int = 1, tick: int = 7) -> np.ndarray:
 
 
 def dense_sample(size: int, seed: int = 1) -> np.ndarray:
-    """What the dense sensors draw: one generator stream seeded from (seed, NOISE_STREAM)."""
-    return np.random.default_rng(np.random.SeedSequence([seed, NOISE_STREAM])).uniform(-HALF, HALF, size=size)
+    """What the dense sensors draw: uniform noise from one numpy generator stream (World seeds its stream from
+    (seed, world.world.NOISE_STREAM) = (seed, 0x5E4503))."""
+    return np.random.default_rng(np.random.SeedSequence([seed, 0x5E_4503])).uniform(-HALF, HALF, size=size)
 
 
 def ks_uniform(sample: np.ndarray) -> float:

@@ -37,7 +37,7 @@ import numpy as np
 
 from world import indexed_sensors, keyed_noise
 from world import scenario as scenarios
-from world.world import NOISE_STREAM, World
+from world.world import World
 
 DEFAULT_SIZES = (10, 100, 256, 1000)
 DEFAULT_LAYOUTS = ("line", "spread")
@@ -143,7 +143,7 @@ def measure_noise(readings: int, n_dense: int, repeat: int) -> list[dict[str, An
         for v, t in zip(viewer[:philox_count].tolist(), target[:philox_count].tolist(), strict=True):
             np.random.Generator(np.random.Philox(key=[1 << 32 | 12, v << 32 | t])).uniform(-0.015, 0.015, 2)
 
-    generator = np.random.default_rng(np.random.SeedSequence([1, NOISE_STREAM]))
+    generator = np.random.default_rng(np.random.SeedSequence([1, 0x5E_4503]))  # as World seeds its stream
 
     def dense() -> None:
         generator.uniform(-0.015, 0.015, size=(n_dense, n_dense))
