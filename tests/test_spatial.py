@@ -205,8 +205,10 @@ def test_equals_the_world_on_a_driven_swarm() -> None:
     pos = np.array([[r.x, r.y] for r in robots_now])
     head = np.array([r.heading for r in robots_now])
     ids = tuple(r.id for r in robots_now)
-    mine = indexed_sensors.observations(pos, head, ids, world.tick, world.t, 1, sensors, body)
-    theirs = world.observe()
+    phase = indexed_sensors.sense(pos, head, ids, world.tick, world.t, 1, sensors, body)
+    mine, theirs = phase.observations, world.observe()
+    closest = min(np.hypot(*(pos[i] - pos[j])) for i in range(n) for j in range(i))
+    assert phase.closest == pytest.approx(closest, abs=1e-12)
     assert sum(len(o.fiducials) for o in theirs.values()) > n  # the swarm sees something
     for rid in ids:
         a, b = theirs[rid], mine[rid]

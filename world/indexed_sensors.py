@@ -33,27 +33,37 @@ class FiducialReadings(NamedTuple):
 
 
 def visible_pairs(
-    positions: FloatArray, headings: FloatArray, sensors: SensorParams, body: BodyParams
+    positions: FloatArray,
+    headings: FloatArray,
+    sensors: SensorParams,
+    body: BodyParams,
+    near: spatial.Pairs | None = None,
 ) -> FiducialReadings:
     """The readings the fiducial finder takes, without noise (true range and bearing), sorted by (viewer,
     target): the pairs within range, inside the field of view and, with occlusion on, with no third body on
-    the segment between the two centres."""
+    the segment between the two centres. `near`, pairs within at least the range, saves the range query."""
     n = len(positions)
-    near = spatial.pairs_within(positions, sensors.fiducial_range)
-    keep = np.ones(near.viewer.size, dtype=bool)
+    if near is None or near.radius < sensors.fiducial_range:
+        near = spatial.pairs_within(positions, sensors.fiducial_range)
+    # Occlusion may look for blockers among all of `near`; the readings are the pairs within the range.
+    in_range = spatial.within(near, sensors.fiducial_range)
+    keep = np.ones(in_range.viewer.size, dtype=bool)
     if sensors.fiducial_fov < 2 * math.pi:
-        keep &= np.abs(spatial.bearings(near, headings)) <= sensors.fiducial_fov / 2
+        keep &= np.abs(spatial.bearings(in_range, headings)) <= sensors.fiducial_fov / 2
     if sensors.occlusion and n >= 3:
-        half = near.half
+        half = in_range.half
         # One test per unordered pair that either end wants to see: occlusion is symmetric.
         wanted = np.flatnonzero(keep[:half] | keep[half:])
-        blocked = wanted[occlusion.occluded(positions, headings, near, wanted, body.length, body.width)]
+        blocked = wanted[occlusion.occluded(positions, headings, in_range, wanted, body.length, body.width)]
         keep[blocked] = False
         keep[blocked + half] = False
     chosen = np.flatnonzero(keep)
-    chosen = chosen[np.argsort(near.viewer[chosen] * n + near.target[chosen])]
+    chosen = chosen[np.argsort(in_range.viewer[chosen] * n + in_range.target[chosen])]
     return FiducialReadings(
-        near.viewer[chosen], near.target[chosen], near.dist[chosen], spatial.bearings(near, headings, chosen)
+        in_range.viewer[chosen],
+        in_range.target[chosen],
+        in_range.dist[chosen],
+        spatial.bearings(in_range, headings, chosen),
     )
 
 
@@ -65,6 +75,7 @@ def fiducials(
     seed: int,
     sensors: SensorParams,
     body: BodyParams,
+    near: spatial.Pairs | None = None,
 ) -> FiducialReadings:
     """Every fiducial reading of one tick. `ids` (robot ids, in [0, 2**31)) and (seed, tick) key the noise."""
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
@@ -72,7 +83,7 @@ def fiducials(
     robot_ids = np.asarray(ids, dtype=np.int64).reshape(-1)
     if robot_ids.shape != heads.shape or len(pos) != heads.size:
         raise ValueError(f"need one position, heading and id per robot, got {len(pos)}, {heads.size}, {robot_ids.size}")
-    true = visible_pairs(pos, heads, sensors, body)
+    true = visible_pairs(pos, heads, sensors, body, near)
     seen_by, seen = robot_ids[true.viewer], robot_ids[true.target]
     range_noise = keyed_noise.uniform_noise(seed, tick, seen_by, seen, keyed_noise.RANGE_STREAM, sensors.range_noise)
     bearing_noise = keyed_noise.uniform_noise(
@@ -83,7 +94,13 @@ def fiducials(
     return FiducialReadings(true.viewer, true.target, ranges, noisy_bearing)
 
 
-def laser(positions: ArrayLike, headings: ArrayLike, sensors: SensorParams, body: BodyParams) -> FloatArray:
+def laser(
+    positions: ArrayLike,
+    headings: ArrayLike,
+    sensors: SensorParams,
+    body: BodyParams,
+    near: spatial.Pairs | None = None,
+) -> FloatArray:
     """(n, laser_samples): every robot's laser ranges, math.inf beyond laser_range."""
     return spatial.laser_ranges(
         np.asarray(positions, dtype=np.float64).reshape(-1, 2),
@@ -93,23 +110,29 @@ def laser(positions: ArrayLike, headings: ArrayLike, sensors: SensorParams, body
         sensors.laser_range,
         body.length,
         body.width,
+        near,
     )
 
 
-def closest_distance(positions: ArrayLike, radius: float) -> float:
-    """The smallest centre-to-centre distance between two robots (math.inf with fewer than two): from the
-    pairs within `radius` when there are any, else (every robot more than `radius` from every other) from all
-    pairs."""
+def closest_distance(positions: ArrayLike, near: spatial.Pairs | float) -> float:
+    """The smallest centre-to-centre distance between two robots (math.inf with fewer than two): from `near`
+    (pairs, or the radius to find them within) when it has any, else, every robot being farther than that
+    from every other, from all pairs."""
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     if len(pos) < 2:
         return math.inf
-    near = spatial.pairs_within(pos, radius)
-    if near.dist.size == 0:
-        near = spatial.pairs_within(pos, math.inf)
-    return float(near.dist.min())
+    pairs = near if isinstance(near, spatial.Pairs) else spatial.pairs_within(pos, near)
+    if pairs.dist.size == 0:
+        pairs = spatial.pairs_within(pos, math.inf)
+    return float(pairs.dist.min())
 
 
-def observations(
+class SensorPhase(NamedTuple):
+    observations: dict[int, Observation]  # by robot id
+    closest: float  # the smallest centre-to-centre distance, for World.closest_approach
+
+
+def sense(
     positions: ArrayLike,
     headings: ArrayLike,
     ids: tuple[int, ...],
@@ -118,29 +141,32 @@ def observations(
     seed: int,
     sensors: SensorParams,
     body: BodyParams,
-) -> dict[int, Observation]:
-    """The observations of one tick, by robot id, shaped as the dense sensor phase shapes them: each robot's
-    fiducials in index order (id order when `ids` ascend), its laser if the profile has one."""
+) -> SensorPhase:
+    """One tick's sensor phase: every robot's Observation, shaped as the dense phase shapes it (fiducials in
+    index order, which is id order when `ids` ascend; the laser if the profile has one), from one range query
+    shared by the fiducials, the laser and the closest distance."""
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     heads = np.asarray(headings, dtype=np.float64).reshape(-1)
-    readings = fiducials(pos, heads, ids, tick, seed, sensors, body)
+    reach = math.hypot(body.length, body.width) / 2
+    near = spatial.pairs_within(pos, max(sensors.fiducial_range, sensors.laser_range + reach if sensors.laser else 0))
+    readings = fiducials(pos, heads, ids, tick, seed, sensors, body, near)
     # Each viewer's readings are one run of the sorted arrays.
     bounds = np.searchsorted(readings.viewer, np.arange(len(ids) + 1)).tolist()
     seen = [ids[j] for j in readings.target.tolist()]
     ranges, bearing_list = readings.range.tolist(), readings.bearing.tolist()
-    scans = None
+    scans: list[LaserScan | None] = [None] * len(ids)
     if sensors.laser:
-        scans = laser(pos, heads, sensors, body).tolist()
         angles, increment = spatial.laser_angles(sensors.laser_fov, sensors.laser_samples)
-        angle_min = float(angles[0])
+        angle_min, range_max = float(angles[0]), sensors.laser_range
+        scans = [
+            LaserScan(angle_min, increment, range_max, tuple(scan))
+            for scan in laser(pos, heads, sensors, body, near).tolist()
+        ]
     heading_list = np.asarray(geometry.wrap_angle(heads)).reshape(-1).tolist()
     y_list = pos[:, 1].tolist()
     result = {}
     for k, rid in enumerate(ids):
         lo, hi = bounds[k], bounds[k + 1]
-        scan = None
-        if scans is not None:
-            scan = LaserScan(angle_min, increment, sensors.laser_range, tuple(scans[k]))
         result[rid] = Observation(
             robot=rid,
             tick=tick,
@@ -148,6 +174,6 @@ def observations(
             y=y_list[k],
             heading=heading_list[k],
             fiducials=tuple(map(Fiducial, seen[lo:hi], ranges[lo:hi], bearing_list[lo:hi])),
-            laser=scan,
+            laser=scans[k],
         )
-    return result
+    return SensorPhase(result, closest_distance(pos, near))

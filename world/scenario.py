@@ -119,9 +119,7 @@ def ideal_profile() -> Profile:
     return Profile(
         name="ideal",
         world=WorldParams(tick=0.005, substeps=1, drive="holonomic", collisions=False),
-        sensors=SensorParams(
-            fiducial_range=math.inf, range_noise=0.0, bearing_noise=0.0, occlusion=False, laser=False
-        ),
+        sensors=SensorParams(fiducial_range=math.inf, range_noise=0.0, bearing_noise=0.0, occlusion=False, laser=False),
         body=BodyParams(max_speed=math.inf, max_turn_rate=math.inf),
         controller=ControllerParams(
             drive="holonomic",
@@ -148,8 +146,21 @@ def lifelike_profile() -> Profile:
 
 PROFILES = {"ideal": ideal_profile, "lifelike": lifelike_profile}
 _TOP_KEYS = {
-    "name", "description", "profile", "y0", "initial_offset", "epsilon", "seed", "max_time", "robots",
-    "random", "controller", "sensors", "body", "world", "convergence",
+    "name",
+    "description",
+    "profile",
+    "y0",
+    "initial_offset",
+    "epsilon",
+    "seed",
+    "max_time",
+    "robots",
+    "random",
+    "controller",
+    "sensors",
+    "body",
+    "world",
+    "convergence",
 }
 _SECTIONS = {
     "controller": ("controller", ControllerParams),

@@ -123,6 +123,15 @@ def pairs_within(positions: FloatArray, radius: float) -> Pairs:
     return _make_pairs(pos, np.minimum(owner, other), np.maximum(owner, other), radius)
 
 
+def within(pairs: Pairs, radius: float) -> Pairs:
+    """The pairs of `pairs` whose centres are at most `radius` apart (radius <= pairs.radius), halves kept."""
+    if radius >= pairs.radius:
+        return pairs
+    keep = np.flatnonzero(pairs.dist[: pairs.half] <= radius)
+    index = np.concatenate([keep, keep + pairs.half])
+    return Pairs(pairs.viewer[index], pairs.target[index], pairs.dx[index], pairs.dy[index], pairs.dist[index], radius)
+
+
 def bearings(pairs: Pairs, headings: FloatArray, which: IntArray | slice = slice(None)) -> FloatArray:
     """The bearings of pairs[which]'s targets in their viewers' frames, wrapped to (-pi, pi] (the dense
     expression)."""
@@ -194,15 +203,18 @@ def laser_ranges(
     laser_range: float,
     length: float,
     width: float,
+    near: Pairs | None = None,
 ) -> FloatArray:
     """(n, samples): each robot's laser, the distance along every beam from its centre to the nearest other body
-    box, math.inf beyond laser_range (the dense laser's floats)."""
+    box, math.inf beyond laser_range (the dense laser's floats). `near`, pairs within at least laser_range + a
+    half-diagonal, saves the range query."""
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     heads = np.asarray(headings, dtype=np.float64).reshape(-1)
     angles, increment = laser_angles(fov, samples)
     ranges = np.full((len(pos), samples), np.inf)
     reach = math.hypot(length, width) / 2
-    near = pairs_within(pos, laser_range + reach)
+    radius = laser_range + reach
+    near = within(near, radius) if near is not None and near.radius >= radius else pairs_within(pos, radius)
     if near.viewer.size:
         pair, beam = _beams(near.dist, bearings(near, heads), angles, increment, reach)
         v, tg = near.viewer[pair], near.target[pair]

@@ -5,7 +5,7 @@
 For each layout and n it times one tick's observations (fiducials with range, field of view, occlusion and noise,
 and the laser, turned into Observation messages) from the lifelike profile (50 m fiducial range, 180-beam 8 m
 laser): the dense n x n computation of `World` (its `_sense`, on a World whose bodies are moved to the layout)
-beside `world.indexed_sensors.observations` on the same poses; the ratio is dense / indexed. Memory is the peak
+beside `world.indexed_sensors.sense` on the same poses; the ratio is dense / indexed. Memory is the peak
 that tracemalloc sees during one call. `same` checks that both give the same visible pairs and laser ranges.
 `arrays ms` is the indexed phase without building the Observation messages (numpy arrays out): the messages
 are the same objects on both sides, and at n = 1000 they cost more than the sensing.
@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from world import indexed_sensors, keyed_noise
+from world import indexed_sensors, keyed_noise, spatial
 from world import scenario as scenarios
 from world.world import World
 
@@ -100,13 +100,13 @@ def measure_sensors(kind: str, n: int, repeat: int) -> dict[str, Any]:
     sensors, body, ids = scenario.profile.sensors, scenario.profile.body, world.robot_ids
 
     def arrays() -> None:
-        indexed_sensors.closest_distance(pos, sensors.laser_range)  # the dense phase updates closest_approach
-        indexed_sensors.fiducials(pos, head, ids, 0, scenario.seed, sensors, body)
-        indexed_sensors.laser(pos, head, sensors, body)
+        near = spatial.pairs_within(pos, sensors.fiducial_range)  # as sense() shares it
+        indexed_sensors.fiducials(pos, head, ids, 0, scenario.seed, sensors, body, near)
+        indexed_sensors.laser(pos, head, sensors, body, near)
+        indexed_sensors.closest_distance(pos, near)  # the dense phase updates closest_approach
 
     def indexed() -> dict:
-        indexed_sensors.closest_distance(pos, sensors.laser_range)
-        return indexed_sensors.observations(pos, head, ids, 0, 0.0, scenario.seed, sensors, body)
+        return indexed_sensors.sense(pos, head, ids, 0, 0.0, scenario.seed, sensors, body).observations
 
     dense_best, dense_median, dense_obs = timed(world._sense, repeat)
     arrays_best, _, _ = timed(arrays, repeat)
