@@ -34,6 +34,7 @@ GRID_REACH = 2  # cells each side a range query looks at: cell = radius / GRID_R
 DENSE_BELOW = 48  # below this many robots the all-pairs matrix is cheaper than the grid
 # Slack (m) on every cull so that rounding in the cull can never drop a pair the exact test would accept.
 SLACK = 1e-6
+LASER_ROUNDS = (1.0, 2.0, 4.0)  # m: the laser casts rays at the targets nearer than each, in turn
 
 
 class Pairs(NamedTuple):
@@ -216,10 +217,23 @@ def laser_ranges(
     radius = laser_range + reach
     near = within(near, radius) if near is not None and near.radius >= radius else pairs_within(pos, radius)
     if near.viewer.size:
-        pair, beam = _beams(near.dist, bearings(near, heads), angles, increment, reach)
-        v, tg = near.viewer[pair], near.target[pair]
-        hits = _ray_hits(pos, np.cos(heads), np.sin(heads), v, heads[v] + angles[beam], tg, length, width)
-        close = np.flatnonzero(hits <= laser_range)  # the rest read inf anyway
-        np.minimum.at(ranges, (v[close], beam[close]), hits[close])
+        bearing, cos, sin = bearings(near, heads), np.cos(heads), np.sin(heads)
+        # Nearest targets first: a beam that already reads r cannot be shortened by a box whose centre is
+        # farther than r + reach (every point of the box is farther than r), so those rays are not cast.
+        lower = -1.0
+        for upper in (*LASER_ROUNDS, math.inf):
+            chosen = np.flatnonzero((near.dist > lower) & (near.dist <= upper))
+            lower = upper
+            if chosen.size == 0:
+                continue
+            pair, beam = _beams(near.dist[chosen], bearing[chosen], angles, increment, reach)
+            pair = chosen[pair]
+            v = near.viewer[pair]
+            open_beam = ranges[v, beam] > near.dist[pair] - reach
+            pair, beam, v = pair[open_beam], beam[open_beam], v[open_beam]
+            tg = near.target[pair]
+            hits = _ray_hits(pos, cos, sin, v, heads[v] + angles[beam], tg, length, width)
+            close = np.flatnonzero(hits <= laser_range)  # the rest read inf anyway
+            np.minimum.at(ranges, (v[close], beam[close]), hits[close])
     ranges[ranges > laser_range] = np.inf
     return ranges
