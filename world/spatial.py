@@ -35,6 +35,7 @@ DENSE_BELOW = 48  # below this many robots the all-pairs matrix is cheaper than 
 # Slack (m) on every cull so that rounding in the cull can never drop a pair the exact test would accept.
 SLACK = 1e-6
 LASER_ROUNDS = (1.0, 2.0, 4.0)  # m: the laser casts rays at the targets nearer than each, in turn
+LASER_ROUNDS_ABOVE = 2000  # pairs in laser range; with fewer, one round costs less than the rays it saves
 
 
 class Pairs(NamedTuple):
@@ -221,7 +222,8 @@ def laser_ranges(
         # Nearest targets first: a beam that already reads r cannot be shortened by a box whose centre is
         # farther than r + reach (every point of the box is farther than r), so those rays are not cast.
         lower = -1.0
-        for upper in (*LASER_ROUNDS, math.inf):
+        rounds = LASER_ROUNDS if near.viewer.size >= LASER_ROUNDS_ABOVE else ()
+        for upper in (*rounds, math.inf):
             chosen = np.flatnonzero((near.dist > lower) & (near.dist <= upper))
             lower = upper
             if chosen.size == 0:
