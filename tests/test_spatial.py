@@ -172,6 +172,14 @@ def test_pairs_come_once_with_their_reverses() -> None:
     assert pairs.dist.tolist() == dense[pairs.viewer, pairs.target].tolist()
 
 
+def test_tiny_range_over_a_wide_world() -> None:
+    """A range of 0 over 10 km: the grid stays small enough for its keys, and finds the coincident pair."""
+    pos = np.c_[np.linspace(0, 1e4, 300), np.linspace(0, 1e4, 300)]
+    pos[7] = pos[8]
+    pairs = spatial.pairs_within(pos, 0.0)
+    assert sorted(zip(pairs.viewer.tolist(), pairs.target.tolist(), strict=True)) == [(7, 8), (8, 7)]
+
+
 def test_closest_distance_beyond_the_range() -> None:
     pos = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 70.0]])
     assert indexed_sensors.closest_distance(pos, 50.0) == 70.0

@@ -99,8 +99,9 @@ def pairs_within(positions: FloatArray, radius: float) -> Pairs:
         viewer, target = np.nonzero(np.triu(np.ones((n, n), dtype=bool), 1))
         return _make_pairs(pos, viewer, target, radius)
     # Cells a hair wider than radius / GRID_REACH, so that any pair within radius is at most GRID_REACH cells
-    # apart on each axis even after rounding.
-    cell = max(radius, SLACK) / GRID_REACH * (1 + 1e-9)
+    # apart on each axis even after rounding; and at most 2**24 of them a side, so the keys fit in int64.
+    extent = float(np.ptp(pos, axis=0).max())
+    cell = max(radius / GRID_REACH * (1 + 1e-9), extent / 2**24, SLACK)
     ix = np.floor(pos[:, 0] / cell).astype(np.int64)
     iy = np.floor(pos[:, 1] / cell).astype(np.int64)
     ix -= ix.min()
