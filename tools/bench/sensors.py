@@ -63,15 +63,17 @@ def dense_world(n: int, pos: np.ndarray, head: np.ndarray) -> World:
     return world
 
 
-def timed(call: Callable[[], Any], repeat: int) -> tuple[float, float, Any]:
-    """(best, median) seconds over `repeat` calls after one untimed warm-up, and the last result."""
-    result = call()
-    times = []
+def timed(calls: list[Callable[[], Any]], repeat: int) -> list[tuple[float, float, Any]]:
+    """For each call, (best, median) seconds over `repeat` calls after one untimed warm-up, and its last result.
+    The calls take turns, so that a machine shared with other work slows all of them alike."""
+    results = [call() for call in calls]
+    times: list[list[float]] = [[] for _ in calls]
     for _ in range(repeat):
-        start = time.perf_counter()
-        result = call()
-        times.append(time.perf_counter() - start)
-    return min(times), statistics.median(times), result
+        for k, call in enumerate(calls):
+            start = time.perf_counter()
+            results[k] = call()
+            times[k].append(time.perf_counter() - start)
+    return [(min(t), statistics.median(t), result) for t, result in zip(times, results, strict=True)]
 
 
 def peak_bytes(call: Callable[[], Any]) -> int:
@@ -108,9 +110,9 @@ def measure_sensors(kind: str, n: int, repeat: int) -> dict[str, Any]:
     def indexed() -> dict:
         return indexed_sensors.sense(pos, head, ids, 0, 0.0, scenario.seed, sensors, body).observations
 
-    dense_best, dense_median, dense_obs = timed(world._sense, repeat)
-    arrays_best, _, _ = timed(arrays, repeat)
-    index_best, index_median, index_obs = timed(indexed, repeat)
+    (dense_best, dense_median, dense_obs), (arrays_best, _, _), (index_best, index_median, index_obs) = timed(
+        [world._sense, arrays, indexed], repeat
+    )
     return {
         "layout": kind,
         "n": n,
@@ -149,14 +151,16 @@ def measure_noise(readings: int, n_dense: int, repeat: int) -> list[dict[str, An
         generator.uniform(-0.015, 0.015, size=(n_dense, n_dense))
         generator.uniform(-0.015, 0.015, size=(n_dense, n_dense))
 
-    rows = []
-    for name, call, count in (
+    methods = (
         (f"dense: two {n_dense} x {n_dense} matrices", dense, readings),
         ("keyed hash (SplitMix64), vectorised", keyed, readings),
         ("numpy Philox keyed per reading", philox, philox_count),
-    ):
-        best, _, _ = timed(call, repeat)
-        rows.append({"method": name, "us_per_tick": best * 1e6 * readings / count, "readings": readings})
+    )
+    best = [row[0] for row in timed([call for _, call, _ in methods], repeat)]
+    rows = [
+        {"method": name, "us_per_tick": seconds * 1e6 * readings / count, "readings": readings}
+        for (name, _, count), seconds in zip(methods, best, strict=True)
+    ]
     for row in rows:
         row["ratio"] = row["us_per_tick"] / rows[0]["us_per_tick"]
     return rows
