@@ -152,7 +152,7 @@ def sense(
     readings = fiducials(pos, heads, ids, tick, seed, sensors, body, near)
     # Each viewer's readings are one run of the sorted arrays.
     bounds = np.searchsorted(readings.viewer, np.arange(len(ids) + 1)).tolist()
-    seen = [ids[j] for j in readings.target.tolist()]
+    seen = np.asarray(ids, dtype=np.int64)[readings.target].tolist()
     ranges, bearing_list = readings.range.tolist(), readings.bearing.tolist()
     scans: list[LaserScan | None] = [None] * len(ids)
     if sensors.laser:
