@@ -1,11 +1,16 @@
-"""The sensors of every robot, computed from the true poses with numpy: a fiducial finder (range and bearing to
-each visible robot, with noise and occlusion) and a laser range finder.
+"""The sensors of every robot, computed from the true poses: a fiducial finder (range and bearing to each visible
+robot, with noise and occlusion) and a laser range finder. Two implementations of one interface,
+`observe(positions, headings, tick, t) -> SensorPhase` (poses in, every robot's Observation out):
 
-`Sensors.read(positions, headings, rng)` is pure apart from the noise it draws from `rng` (the world's
-generator): poses in, readings out. It always draws the same amount of noise in the same order whatever is
-seen, so a reading's noise does not depend on the rest of the scene, and a faster implementation of the same
-readings (a spatial index, say) keeps every float of a seeded run. `world.geometry` holds the exact box and ray
-tests, and the brute-force oracles the tests compare against.
+* `Sensors`, what the world uses: the pairs within range from a spatial index (`world.indexed_sensors`, on
+  `world.spatial` and `world.occlusion`), so its cost grows with the neighbours a robot has, not with n^2; noise is
+  drawn only for the readings that exist, keyed by (seed, tick, viewer, target) (`world.keyed_noise`), so a
+  reading's noise does not depend on what else is seen.
+* `DenseSensors`, the oracle: the same readings from dense n x n matrices, with noise from one generator stream
+  (two full n x n draws a tick). The tests check that both see the same robots and the same laser ranges, with
+  noise of the same distribution; `fallin bench` runs both.
+
+`world.geometry` holds the exact box and ray tests, and the brute-force oracles the tests compare against.
 """
 
 from __future__ import annotations
@@ -15,9 +20,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.wire import Fiducial, LaserScan
+from agents.wire import Fiducial, LaserScan, Observation
 from world import geometry
+from world.indexed_sensors import SensorPhase, sense
 from world.scenario import BodyParams, SensorParams
+
+NOISE_STREAM = 0x5E_4503
+"""DenseSensors' generator is seeded from SeedSequence([seed, NOISE_STREAM]); controllers use other streams."""
+
+
+class Sensors:
+    """The sensors of a team of identical bodies on the spatial index (see the module docstring)."""
+
+    def __init__(self, params: SensorParams, body: BodyParams, ids: tuple[int, ...], seed: int) -> None:
+        self.params, self.body, self.ids, self.seed = params, body, ids, seed
+
+    def observe(self, positions: np.ndarray, headings: np.ndarray, tick: int, t: float) -> SensorPhase:
+        return sense(positions, headings, self.ids, tick, t, self.seed, self.params, self.body)
 
 
 @dataclass(frozen=True)
@@ -30,10 +49,12 @@ class Readings:
     """The smallest centre-to-centre distance between two robots (math.inf with fewer than two)."""
 
 
-class Sensors:
-    """The fiducial finders and lasers of a team of identical bodies (see the module docstring)."""
+class DenseSensors:
+    """The oracle: the same readings as `Sensors` from dense n x n matrices, with noise from one generator stream
+    that always draws the same amount in the same order whatever is seen."""
 
-    def __init__(self, params: SensorParams, body: BodyParams, ids: tuple[int, ...]) -> None:
+    def __init__(self, params: SensorParams, body: BodyParams, ids: tuple[int, ...], seed: int) -> None:
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, NOISE_STREAM]))
         self.params = params
         self.body = body
         self.ids = ids
@@ -44,8 +65,27 @@ class Sensors:
         )
         self._half_diagonal = math.hypot(body.length, body.width) / 2
 
-    def read(self, positions: np.ndarray, headings: np.ndarray, rng: np.random.Generator) -> Readings:
+    def observe(self, positions: np.ndarray, headings: np.ndarray, tick: int, t: float) -> SensorPhase:
+        readings = self.read(positions, headings)
+        head_wrapped = geometry.wrap_angle(headings).tolist()
+        y_list = positions[:, 1].tolist()
+        observations = {
+            rid: Observation(
+                robot=rid,
+                tick=tick,
+                t=t,
+                y=y_list[k],
+                heading=head_wrapped[k],
+                fiducials=readings.fiducials[k],
+                laser=readings.lasers[k],
+            )
+            for k, rid in enumerate(self.ids)
+        }
+        return SensorPhase(observations, readings.nearest)
+
+    def read(self, positions: np.ndarray, headings: np.ndarray) -> Readings:
         """The readings for robots at `positions` ((n, 2), m) with `headings` ((n,), rad)."""
+        rng = self.rng
         params, n = self.params, len(self.ids)
         x, y = positions[:, 0], positions[:, 1]
         # [i, j]: robot j as seen from robot i.

@@ -46,11 +46,8 @@ import pymunk
 from agents.wire import Command, Observation, RobotTruth, WorldState
 from world import geometry
 from world.scenario import Scenario
-from world.sensors import Sensors
+from world.sensors import DenseSensors, Sensors
 
-# The noise generator is seeded from SeedSequence([scenario.seed, NOISE_STREAM]); controllers must use other
-# streams, so sensor noise never shares a stream with them.
-NOISE_STREAM = 0x5E_4503
 ROBOT_COLLISION_TYPE = 1
 CONTACT_SKIN = 0.005  # m, rounded skin around each collision box
 COLLISION_SLOP = 0.001  # m, overlap pymunk leaves uncorrected
@@ -63,9 +60,10 @@ class World:
 
     Robots start at (spec.x, scenario.y0 + scenario.initial_offset), heading spec.heading. `observe()` gives
     the observations of the current tick, `step(commands)` advances one tick and returns the new ground truth.
+    `sensors` is the sensor model (`world.sensors`: the spatial-index one, or the dense oracle).
     """
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, sensors: type[Sensors | DenseSensors] = Sensors) -> None:
         self._scenario = scenario
         profile = scenario.profile
         self._world = profile.world
@@ -79,7 +77,6 @@ class World:
         n = len(self._ids)
         self._n = n
         self._holonomic = profile.controller.drive == "holonomic"
-        self._rng = np.random.default_rng(np.random.SeedSequence([scenario.seed, NOISE_STREAM]))
 
         self._tick = 0
         self._collisions = 0
@@ -117,7 +114,7 @@ class World:
             self._shape_index[shape] = k
         space.on_collision(ROBOT_COLLISION_TYPE, ROBOT_COLLISION_TYPE, begin=self._on_begin, separate=self._on_separate)
 
-        self._sensor_model = Sensors(self._sensors, self._body, self._ids)
+        self._sensor_model = sensors(self._sensors, self._body, self._ids, scenario.seed)
 
         self._observations = self._sense()
         self._state = self._truth()
@@ -265,23 +262,9 @@ class World:
 
     def _sense(self) -> dict[int, Observation]:
         positions, headings = self._poses()
-        readings = self._sensor_model.read(positions, headings, self._rng)
-        self._closest = min(self._closest, readings.nearest)
-        tick, t = self._tick, self.t
-        head_wrapped = geometry.wrap_angle(headings).tolist()
-        y_list = positions[:, 1].tolist()
-        return {
-            rid: Observation(
-                robot=rid,
-                tick=tick,
-                t=t,
-                y=y_list[k],
-                heading=head_wrapped[k],
-                fiducials=readings.fiducials[k],
-                laser=readings.lasers[k],
-            )
-            for k, rid in enumerate(self._ids)
-        }
+        phase = self._sensor_model.observe(positions, headings, self._tick, self.t)
+        self._closest = min(self._closest, phase.closest)
+        return phase.observations
 
     # ---------------------------------------------------------------- phase 4: ground truth
 
