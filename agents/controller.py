@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from agents.params import ControllerParams
+from agents.sorter import adams_bashforth
 from agents.wire import Command, Observation, Status
 
 # Controller states (Fig. 3).
@@ -56,7 +57,7 @@ class Memory:
     avoid_until: float = -math.inf
     avoid_turn: float = 0.0
     direction: tuple[float, float] = (0.0, 0.0)
-    previous_velocity: tuple[float, float] | None = None
+    previous_velocities: tuple[tuple[float, float], ...] = ()  # newest first, for integration "abK"
     sweep_until: float | None = None
     sweep_sign: float = 1.0
 
@@ -114,15 +115,12 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     vx, vy, state = _desired_velocity(obs, memory, params, lower, upper, hidden)
     speed = math.hypot(vx, vy)
     direction = (vx / speed, vy / speed) if state == FLOW and speed > 0.0 else memory.direction
-    previous = memory.previous_velocity if state == FLOW else None
-    memory = replace(
-        memory,
-        state=state,
-        direction=direction,
-        previous_velocity=(vx, vy) if state == FLOW and params.integration == "ab2" else None,
-    )
-    if previous is not None:
-        vx, vy = 1.5 * vx - 0.5 * previous[0], 1.5 * vy - 0.5 * previous[1]
+    order = int(params.integration[2:]) if params.integration.startswith("ab") else 1
+    rates = ((vx, vy), *memory.previous_velocities)[:order] if state == FLOW else ()
+    memory = replace(memory, state=state, direction=direction, previous_velocities=rates[: order - 1])
+    if len(rates) > 1:
+        vx = adams_bashforth(tuple(rate[0] for rate in rates), order)
+        vy = adams_bashforth(tuple(rate[1] for rate in rates), order)
         speed = math.hypot(vx, vy)
     if speed > params.max_speed:
         vx, vy = vx / speed * params.max_speed, vy / speed * params.max_speed
@@ -237,10 +235,14 @@ def _nearest_in_front(obs: Observation, half_angle: float) -> tuple[float, float
     return float(ranges[index]), float(angles[index])
 
 
+def keyed_uniform(seed: int, robot: int, draws: int, low: float, high: float) -> float:
+    """A reproducible draw from U(low, high) from the stream keyed by (seed, robot, draw count)."""
+    return float(np.random.default_rng([seed, robot, draws]).uniform(low, high))
+
+
 def _uniform(memory: Memory, low: float, high: float) -> tuple[float, Memory]:
-    """A reproducible draw from U(low, high): the stream is keyed by (seed, robot, draw count)."""
-    value = np.random.default_rng([memory.seed, memory.robot, memory.draws]).uniform(low, high)
-    return float(value), replace(memory, draws=memory.draws + 1)
+    value = keyed_uniform(memory.seed, memory.robot, memory.draws, low, high)
+    return value, replace(memory, draws=memory.draws + 1)
 
 
 def _to_body(vx: float, vy: float, heading: float) -> tuple[float, float]:

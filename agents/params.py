@@ -14,6 +14,8 @@ class ControllerParams:
     Distances in metres, speeds in m/s, angles in radians, times in seconds.
     """
 
+    # Which controller runs on the robots: a name of agents.controllers.CONTROLLERS ("paper": Section 4.2).
+    name: str = "paper"
     # Where the line is and how y' is formed: y' = y - y0 + epsilon.
     y0: float = 0.0
     epsilon: float = 0.0
@@ -58,9 +60,9 @@ class ControllerParams:
     # never turns takes a robot out of fiducial range for good, and with it the one that needs it.
     occlusion_sweep: float = 10.0
     # The world holds each command for a whole tick, which makes Eq. 5-9 a forward Euler scheme; Euler
-    # amplifies the flow's oscillating modes and drifts the spectrum by O(tick). With "ab2" the robot sends
-    # 1.5 v_k - 0.5 v_(k-1), the second-order Adams-Bashforth step, from its own last velocity: still local,
-    # and it keeps the ideal profile's final positions on the initial set (see README, "The model").
+    # amplifies the flow's oscillating modes and drifts the spectrum by O(tick). With "abK" the robot sends the
+    # K-th order Adams-Bashforth combination of its own last K desired velocities (ab2: 1.5 v_k - 0.5 v_(k-1)):
+    # still local, and it keeps the ideal profile's final positions on the initial set (see README, "The model").
     integration: str = "euler"
     # The fiducial finder's specified noise (uniform, +-), which the robot knows from its data sheet; the
     # scenario copies it from the sensor parameters. Used only to unbias squared offsets (see controller).
@@ -70,8 +72,15 @@ class ControllerParams:
 
     def validate(self) -> list[str]:
         """Every problem with these values, as messages naming the field (empty when all is well)."""
+        from agents.controllers import CONTROLLERS  # here, not at the top: the controllers import this module
+
         problems = []
+        if self.name not in CONTROLLERS:
+            names = " or ".join(repr(c) for c in CONTROLLERS)
+            problems.append(f"controller.name must be {names}, got {self.name!r}")
         for name, value in vars(self).items():
+            if name == "name":
+                continue
             if name in CHOICES:
                 if value not in CHOICES[name]:
                     allowed = " or ".join(repr(c) for c in CHOICES[name])
@@ -93,5 +102,5 @@ class ControllerParams:
 
 CHOICES: dict[str, tuple[str, ...]] = {
     "drive": ("unicycle", "holonomic"),
-    "integration": ("euler", "ab2"),
+    "integration": ("euler", "ab2", "ab3", "ab4"),
 }

@@ -5,8 +5,8 @@ the id, the run's seed and the controller parameters), then, in this order so th
 that cannot hear it yet: subscribes to its observations and to the run's events, watches the world's liveliness
 token, and declares its own token. It prints `robot <id> ready ...` on stderr once live.
 
-Each observation runs `controller.step` exactly once, in arrival order, starting from
-`controller.initial_memory(id, seed)`; the command goes to the world and `controller.status(...)` to the robot's
+Each observation runs the `step` of the controller the parameters name (`agents.controllers`) exactly once, in
+arrival order, starting from its `initial_memory(id, seed)`; the command goes to the world and `status(...)` to the robot's
 status key. The zenoh callbacks only push into a queue; the main thread pops from it with a timeout, so it
 notices a signal or a vanished world. It ends with 0 when the world announces "finished" or on SIGINT/SIGTERM,
 and with 1 when the claim fails or the world's token has been gone for longer than WORLD_GRACE seconds.
@@ -25,7 +25,7 @@ from typing import TextIO
 
 import zenoh
 
-from agents import controller
+from agents import controllers
 from agents.wire import ClaimReply, ClaimRequest, Event, Keys, Observation, WireError, decode, encode
 
 WORLD_GRACE = 3.0
@@ -85,7 +85,8 @@ class RobotProcess:
         self.keys = keys
         self.robot = granted.robot
         self.params = granted.controller_params()
-        self.memory = controller.initial_memory(granted.robot, granted.seed)
+        self.brain = controllers.get(self.params.name)
+        self.memory = self.brain.initial_memory(granted.robot, granted.seed)
         self.stop = stop
         self.log_stream = log
         self.inbox: queue.Queue[tuple[str, bytes | None]] = queue.Queue()
@@ -145,8 +146,8 @@ class RobotProcess:
             self._bad_observation(f"observation for robot {obs.robot} on robot {self.robot}'s key")
             return None
         try:
-            command, self.memory = controller.step(obs, self.memory, self.params)
-            status = controller.status(self.memory, obs.tick)
+            command, self.memory = self.brain.step(obs, self.memory, self.params)
+            status = self.brain.status(self.memory, obs.tick)
             return encode(command), encode(status)
         except Exception as error:  # whatever an observation does to the controller, the robot stays up
             self._bad_observation(f"the controller failed on tick {obs.tick}: {error!r}")

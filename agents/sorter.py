@@ -27,10 +27,13 @@ Two integrators:
   much larger exponent exp(dt L) is too ill-conditioned for its Q to be resolved and Q^T L Q loses its
   tridiagonal shape.
 
-* ``"ab2"``: second-order Adams-Bashforth, the scheme the ideal profile's robots run (each sends
-  1.5 v_k - 0.5 v_(k-1) over a zero-order-hold tick), so a world run can be checked against it exactly. Its
-  spectrum drift is O(dt^2) where Euler's is O(dt): 8 robots at dt = 0.005 keep their set of positions to
-  0.1 mm where Euler drifts 7 cm.
+* ``"ab2"``, ``"ab3"``, ``"ab4"``: Adams-Bashforth of order 2-4, the schemes the ideal profile's robots can run
+  (each sends the combination of its last K desired velocities, e.g. 1.5 v_k - 0.5 v_(k-1), over a
+  zero-order-hold tick), so a world run can be checked against them exactly. Each starts with the lower orders
+  while it has fewer than K past rates (Euler, then AB2, ...): the flow starts slowly from a small
+  off-diagonal, so the start-up costs nothing measurable. The spectrum drifts by O(dt^K): 32 robots at
+  dt = 0.005 end 13 cm off their set with AB2, 1 cm with AB4. AB3 is no better than AB2 on this flow
+  (measured): its error constant on the flow's oscillating modes is as large.
 
 Robots
 ------
@@ -60,7 +63,15 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-INTEGRATORS = ("euler", "qr", "ab2")
+INTEGRATORS = ("euler", "qr", "ab2", "ab3", "ab4")
+
+# Adams-Bashforth weights by order, newest rate first: x += dt * sum(w_i f_(k-i)).
+ADAMS_BASHFORTH: dict[int, tuple[float, ...]] = {
+    1: (1.0,),
+    2: (1.5, -0.5),
+    3: (23 / 12, -16 / 12, 5 / 12),
+    4: (55 / 24, -59 / 24, 37 / 24, -9 / 24),
+}
 
 # Largest dt * (lambda_max - lambda_min) done as one QR factorisation; larger steps are split. At 12 the
 # discarded fill-in of Q^T L Q is still ~1e-15, at 36 ~1e-12, at 120 the result is garbage; 4 leaves margin.
@@ -133,8 +144,8 @@ def _check_run(dt: float, steps: int, integrator: str) -> tuple[float, int, Step
         return dt_value, steps_value, _euler_step
     if integrator == "qr":
         return dt_value, steps_value, _qr_step
-    if integrator == "ab2":
-        return dt_value, steps_value, _ab2_stepper()
+    if integrator in ("ab2", "ab3", "ab4"):
+        return dt_value, steps_value, _adams_bashforth_stepper(int(integrator[2:]))
     raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}; got {integrator!r}")
 
 
@@ -184,18 +195,26 @@ def _euler_step(b: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.ndarray, np
     return b + dt * db, a + dt * da
 
 
-def _ab2_stepper() -> Step:
-    """Second-order Adams-Bashforth, b += dt (1.5 f_k - 0.5 f_(k-1)), Euler for the first step: the scheme
-    the ideal profile's robots run (controller integration "ab2"), so the two can be compared exactly."""
-    previous: list[tuple[np.ndarray, np.ndarray]] = []
+def adams_bashforth(rates: tuple, order: int):
+    """The Adams-Bashforth combination of `rates` (newest first) at `order`, or at len(rates) while fewer are
+    known (the start-up: Euler, then AB2, ...). Works on floats and on arrays alike."""
+    weights = ADAMS_BASHFORTH[min(order, len(rates))]
+    total = weights[0] * rates[0]
+    for weight, rate in zip(weights[1:], rates[1:], strict=False):
+        total = total + weight * rate
+    return total
+
+
+def _adams_bashforth_stepper(order: int) -> Step:
+    """Adams-Bashforth of `order` with its start-up (see `adams_bashforth`): the scheme the ideal profile's
+    robots run (controller integration "abK"), so the two can be compared exactly."""
+    history: list[tuple[np.ndarray, np.ndarray]] = []
 
     def step(b: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        db, da = _rates(b, a)
-        if previous:
-            (pb, pa) = previous[0]
-            previous[0] = (db, da)
-            return b + dt * (1.5 * db - 0.5 * pb), a + dt * (1.5 * da - 0.5 * pa)
-        previous.append((db, da))
+        history.insert(0, _rates(b, a))
+        del history[order:]
+        db = adams_bashforth(tuple(rate[0] for rate in history), order)
+        da = adams_bashforth(tuple(rate[1] for rate in history), order)
         return b + dt * db, a + dt * da
 
     return step
@@ -238,7 +257,8 @@ def integrate(
 
     b0: the n >= 1 values to sort. a0: the off-diagonal, a scalar (broadcast to n-1 entries) or n-1 values, or
     n values of which the last is ignored (the paper's Fig. 2 lists n of them; H has only n-1). integrator:
-    "euler" (the paper's forward Euler), "qr" (exact, spectrum-preserving) or "ab2" (second order). A diverging
+    "euler" (the paper's forward Euler), "qr" (exact, spectrum-preserving) or "ab2"/"ab3"/"ab4" (Adams-Bashforth
+    of that order). A diverging
     Euler run (dt too large) returns non-finite values rather than raising.
     """
     b = _as_b(b0)

@@ -53,7 +53,7 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from agents import wire
+from agents import controllers, wire
 from agents.wire import Keys, WireError, WorldState
 from world.scenario import BodyParams
 
@@ -602,6 +602,7 @@ class SimRecording:
             },
         )
         self.recorder = Recorder(path, run, metadata, overwrite=True)
+        self._status = controllers.get(scenario.profile.controller.name).status
         initial = World(scenario).state()  # the same start simulate() builds, from its own world
         started = wire.Event(
             "started",
@@ -614,9 +615,7 @@ class SimRecording:
         self.recorder.write(self.keys.world_state, wire.encode(initial), self._last)
 
     def observe(self, observations, commands, memories, state) -> None:
-        from agents.controller import status
-
-        keys, write = self.keys, self.recorder.write
+        keys, write, status = self.keys, self.recorder.write, self._status
         for robot_id in sorted(observations):
             obs = observations[robot_id]
             write(keys.obs(robot_id), wire.encode(obs), sim_time_ns(obs.t))

@@ -8,16 +8,18 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
+from typing import Any
 
-from agents import controller
+from agents.controllers import get as get_controller
 from agents.wire import Command, Observation, WorldState
 from tools.progress import print_summary
 from world import scenario as scenarios
 from world.loop import TickLoop
 from world.monitor import exit_status
 
-# Called once per tick with what was observed, what was commanded, and the ground truth that followed.
-TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, controller.Memory], WorldState], None]
+# Called once per tick with what was observed, what was commanded, each robot's controller memory, and the
+# ground truth that followed.
+TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, Any], WorldState], None]
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,12 +29,18 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", type=int, help="number of robots (random: any n; paper-*: the first n)")
     parser.add_argument("--seed", type=int, help="seed of the layout (random), the noise and the controllers")
     parser.add_argument("--max-time", type=float, help="simulated seconds before giving up (default 900)")
+    parser.add_argument("--controller", help="the robots' controller by name (controller.name; default paper)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
 def scenario_from_args(args: argparse.Namespace) -> scenarios.Scenario:
     return scenarios.load(
-        args.scenario, profile=args.profile, robots=args.robots, seed=args.seed, max_time=args.max_time
+        args.scenario,
+        profile=args.profile,
+        robots=args.robots,
+        seed=args.seed,
+        max_time=args.max_time,
+        controller=getattr(args, "controller", None),
     )
 
 
@@ -50,12 +58,13 @@ def simulate(scenario: scenarios.Scenario, observers: tuple[TickObserver, ...] =
     """Run `scenario` to convergence or its max time and return the summary."""
     loop = TickLoop(scenario)
     params = scenario.profile.controller
-    memories = {spec.id: controller.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
+    brain = get_controller(params.name)
+    memories = {spec.id: brain.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
     while loop.running:
         observations = loop.world.observe()
         commands = {}
         for robot_id, obs in observations.items():
-            commands[robot_id], memories[robot_id] = controller.step(obs, memories[robot_id], params)
+            commands[robot_id], memories[robot_id] = brain.step(obs, memories[robot_id], params)
         state = loop.step(commands)
         for observer in observers:
             observer(observations, commands, memories, state)

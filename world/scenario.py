@@ -128,7 +128,7 @@ def ideal_profile() -> Profile:
             max_speed=math.inf,
             dispersal_duration=0.0,
             collision_avoidance=False,
-            integration="ab2",
+            integration="ab4",
         ),
         convergence=ConvergenceParams(speed=0.01, hold=1.0),
     )
@@ -171,8 +171,10 @@ def load(
     robots: int | None = None,
     seed: int | None = None,
     max_time: float | None = None,
+    controller: str | None = None,
 ) -> Scenario:
-    """Load a built-in scenario by name, or a TOML file by path, applying command-line overrides."""
+    """Load a built-in scenario by name, or a TOML file by path, applying command-line overrides (`controller`:
+    the controller's name, as `[controller] name`)."""
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         try:
@@ -191,7 +193,7 @@ def load(
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario {name_or_path}: malformed TOML: {exc}") from None
-    return from_dict(data, profile=profile, robots=robots, seed=seed, max_time=max_time)
+    return from_dict(data, profile=profile, robots=robots, seed=seed, max_time=max_time, controller=controller)
 
 
 def from_dict(
@@ -201,6 +203,7 @@ def from_dict(
     robots: int | None = None,
     seed: int | None = None,
     max_time: float | None = None,
+    controller: str | None = None,
 ) -> Scenario:
     """Build a scenario from parsed TOML; every problem found is reported in one ScenarioError."""
     problems: list[str] = []
@@ -247,14 +250,15 @@ def from_dict(
             problems.append(f"[{section}] must be a table, got {overrides!r}")
             overrides = {}
         sections[attr] = _override(getattr(base, attr), cls, section, overrides, problems)
-    sections["controller"] = controller = replace(
+    params = replace(
         sections["controller"],
         y0=y0,
         epsilon=epsilon,
         fiducial_range_noise=sections["sensors"].range_noise,
         fiducial_bearing_noise=sections["sensors"].bearing_noise,
     )
-    problems.extend(controller.validate())
+    sections["controller"] = params if controller is None else replace(params, name=controller)
+    problems.extend(sections["controller"].validate())
     world = sections["world"]
     if world.drive not in ("unicycle", "holonomic"):
         problems.append(f"world.drive must be 'unicycle' or 'holonomic', got {world.drive!r}")

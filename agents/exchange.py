@@ -1,0 +1,350 @@
+"""The slot-exchange controller: rank neighbours that stand out of order swap places, so the team sorts on the
+very set of x it started from.
+
+The paper's flow keeps the set of positions only while it is integrated exactly (the flow is isospectral);
+speed limits, noise and avoidance break that, and the lifelike team ends tens of metres off. This controller
+keeps the set by construction. Each robot owns a *slot*, an x of the initial set: at first its own start.
+Two rank neighbours r and r + 1 whose slots are out of order (x_(r+1) < x_r) exchange them: each drives to
+the other's slot, left-movers along an upper lane and right-movers along a lower lane, so that they pass
+each other and everyone resting between. The slots are only ever swapped, never made, so when no pair is
+out of order the robots stand sorted on the initial set. It is odd-even transposition sort, run by robots.
+
+Same information as the paper's controller: its own y and heading, range and bearing to r - 1 and r + 1,
+its laser, its rank (and, like `infer_neighbours`, that r + 1 exists once some higher id was seen). It
+measures its own x displacement by integrating its commands over the measured heading (odometry), which is
+exact while it touches nobody.
+
+Agreeing without talking. Both robots of a pair must decide to swap at the same tick. They look at the same
+thing: the x distance between them, which each measures (with independent noise) from its fiducial reading.
+Decisions are taken only at instants t = k * DECIDE_EVERY (every robot has the clock), and at instant k only
+the pairs (r, r + 1) with r = k mod 2 may swap, so no robot is asked by both neighbours at once. A pair
+swaps when both are resting in their slots, they have seen each other for the whole STILL_WINDOW, the
+distance between them did not change over it (so neither was moving), and they are out of order by more
+than MIN_GAP. A robot that starts a swap first lunges along x, so that its other neighbour, at the next
+instant, sees it moving and does not pick it. Should one of the pair still decide alone, it finds the other
+still in the slot it came for and goes back (`undo`), which restores the set.
+
+Resting heights. The robots rest off the line, at heights in +-REST_BAND spread by rank, so that lines of
+sight run between bodies. A robot whose neighbour it must still see (never seen, or last seen moving or out
+of order) has been hidden for HOP_AFTER seconds moves to another height, which opens other lines of sight.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from agents.controller import ALONE, BETWEEN, FIRST, LAST, keyed_uniform
+from agents.params import ControllerParams
+from agents.wire import Command, Fiducial, Observation, Status
+
+REST, CLIMB, TRAVEL, DESCEND = "rest", "climb", "travel", "descend"
+
+DECIDE_EVERY = 0.5  # s between decision instants; pairs of one parity at a time
+STILL_WINDOW = 1.5  # s a partner must be seen, still, before a swap
+STILL_TOLERANCE = 0.07  # m: largest change of the mean distance over the window that counts as still
+MIN_GAP = 0.3  # m: a pair closer than this is not judged out of order
+IN_SLOT = 0.1  # m: x error that counts as standing in the slot
+SLOT_DEADBAND = 0.02  # m: x error a resting robot leaves alone
+REST_BAND = 0.6  # m: resting heights are within this of the line
+RESTING = REST_BAND + 0.2  # m: a partner seen further from the line than this is on its way somewhere
+LANE = 1.3  # m: the lanes, above (left-movers) and below (right-movers) the resting band
+DESCENT_LEAD = 0.5  # m before the new slot at which a robot in its lane turns down into it
+HOP_AFTER = 3.0  # s a needed neighbour may stay hidden before the robot changes its resting height
+UNDO_DISTANCE = 0.6  # m: a partner this close to my new slot never left it
+CORRIDOR = 0.35  # m: half-width of the path the laser keeps clear; climbing and descending robots give way
+LANE_CORRIDOR = 0.22  # m: the same in a lane, narrower, so that a lane never waits for a robot beside it
+STOP_AT = 0.45  # m of clear path in front at which a robot stops (its own half length + 0.23 m)
+SLOW_FROM = 1.5  # m of clear path below which it slows
+POSITION_GAIN = 1.5  # 1/s: speed per metre of error near a target
+TURN_FIRST = math.radians(20.0)  # a resting robot turns on the spot until this close to its direction
+GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+@dataclass(frozen=True)
+class View:
+    """What a robot has seen of one neighbour: recent x distances (neighbour minus me) since it came into
+    sight, and whether it was last seen still and in order."""
+
+    since: float | None = None
+    readings: tuple[tuple[float, float, float], ...] = ()  # (t, dx, its y), oldest first, within STILL_WINDOW
+    settled: bool = False
+    hidden_since: float | None = None
+
+
+@dataclass(frozen=True)
+class Memory:
+    robot: int
+    seed: int
+    draws: int = 0
+    t: float | None = None
+    heading: float = 0.0
+    linear: float = 0.0
+    lateral: float = 0.0
+    x: float = 0.0  # odometry: x relative to the start
+    slot: float = 0.0  # in the odometry frame
+    old_slot: float = 0.0
+    rest_y: float | None = None
+    phase: str = REST
+    partner: int = 0
+    lane_y: float = 0.0
+    phase_since: float = 0.0
+    lower: View = View()
+    upper: View = View()
+    seen_lower: bool = False
+    seen_upper: bool = False
+    upper_exists: bool = False
+
+    @property
+    def role(self) -> str:
+        if self.seen_lower and self.seen_upper:
+            return BETWEEN
+        return FIRST if self.seen_upper else LAST if self.seen_lower else ALONE
+
+
+def initial_memory(robot: int, seed: int) -> Memory:
+    """A robot's memory before its first observation; `seed` keys its random draws."""
+    return Memory(robot=robot, seed=seed)
+
+
+def status(memory: Memory, tick: int) -> Status:
+    neighbours = ((memory.robot - 1, memory.seen_lower), (memory.robot + 1, memory.seen_upper))
+    seen = tuple(robot_id for robot_id, flag in neighbours if flag)
+    return Status(robot=memory.robot, tick=tick, role=memory.role, state=memory.phase, seen=seen)
+
+
+def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Command, Memory]:
+    """One control cycle: the command for `obs.tick` and the memory to keep."""
+    memory = _odometry(obs, memory)
+    lower, upper = obs.fiducial(memory.robot - 1), obs.fiducial(memory.robot + 1)
+    memory = replace(
+        memory,
+        lower=_look(memory.lower, lower, obs, memory, -1),
+        upper=_look(memory.upper, upper, obs, memory, +1),
+        seen_lower=memory.seen_lower or lower is not None,
+        seen_upper=memory.seen_upper or upper is not None,
+        upper_exists=memory.upper_exists or any(f.id > memory.robot for f in obs.fiducials),
+    )
+    if memory.phase == REST:
+        memory = _decide(obs, memory, params)
+    if memory.phase == REST:
+        memory = _hop(obs, memory, params)
+    else:
+        memory = _advance(obs, memory, params, lower if memory.partner < memory.robot else upper)
+    vx, vy, forward_only = _desired_velocity(obs, memory, params)
+    command = _drive(obs, memory, params, vx, vy, forward_only, turn_first=memory.phase == REST)
+    return command, replace(memory, linear=command.linear, lateral=command.lateral)
+
+
+def _odometry(obs: Observation, memory: Memory) -> Memory:
+    """Integrate the last command over the tick, along the arc between the two measured headings."""
+    if memory.t is None:
+        rest_y = first_rest_height(memory.robot)
+        return replace(memory, t=obs.t, heading=obs.heading, rest_y=rest_y, phase_since=obs.t)
+    dt = obs.t - memory.t
+    turn = _wrap(obs.heading - memory.heading)
+    if abs(turn) > 1e-9:
+        along = (math.sin(obs.heading) - math.sin(memory.heading)) / turn
+        across = (math.cos(memory.heading) - math.cos(obs.heading)) / turn
+    else:
+        along, across = math.cos(memory.heading), math.sin(memory.heading)
+    # Body frame (forward, left) to world x: forward * cos(h) - left * sin(h), averaged over the arc.
+    dx = dt * (memory.linear * along - memory.lateral * across)
+    return replace(memory, t=obs.t, heading=obs.heading, x=memory.x + dx)
+
+
+def first_rest_height(robot: int) -> float:
+    """The first resting height of `robot`, relative to the line: ranks spread over the band by the golden
+    ratio, so that rank neighbours rest far apart in height."""
+    return REST_BAND * (2.0 * ((robot * GOLDEN) % 1.0) - 1.0)
+
+
+def _look(view: View, reading: Fiducial | None, obs: Observation, memory: Memory, side: int) -> View:
+    """Update what is known of the neighbour on `side` (-1 lower, +1 upper) from this tick's reading."""
+    if reading is None:
+        hidden = view.hidden_since if view.hidden_since is not None else obs.t
+        return replace(view, since=None, readings=(), hidden_since=hidden)
+    angle = obs.heading + reading.bearing
+    dx, y = reading.range * math.cos(angle), obs.y + reading.range * math.sin(angle)
+    recent = tuple(r for r in view.readings if r[0] > obs.t - STILL_WINDOW - 1e-9)
+    readings = (*recent, (obs.t, dx, y))
+    since = view.since if view.since is not None else obs.t
+    still = _still(readings, since, obs.t)
+    settled = view.settled if still is None else still and dx * side > MIN_GAP
+    return View(since=since, readings=readings, settled=settled, hidden_since=None)
+
+
+def _still(readings: tuple[tuple[float, float, float], ...], since: float, now: float) -> bool | None:
+    """Did the distance stay put over the whole window? None while the window is not yet full."""
+    if now - since < STILL_WINDOW - 1e-9 or len(readings) < 3:
+        return None
+    third = max(1, len(readings) // 3)
+    first = sum(r[1] for r in readings[:third]) / third
+    last = sum(r[1] for r in readings[-third:]) / third
+    return abs(last - first) < STILL_TOLERANCE
+
+
+def _resting(view: View, y0: float) -> bool:
+    """Is the neighbour at a resting height (on average over the window, and now)?"""
+    mean_y = sum(r[2] for r in view.readings) / len(view.readings)
+    return abs(mean_y - y0) < RESTING and abs(view.readings[-1][2] - y0) < RESTING
+
+
+def _mean_dx(view: View) -> float:
+    return sum(r[1] for r in view.readings) / len(view.readings)
+
+
+def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
+    """At a decision instant, swap slots with this instant's partner if the two stand still out of order."""
+    instant = math.floor(obs.t / DECIDE_EVERY + 1e-6)
+    if abs(obs.t - instant * DECIDE_EVERY) > 1e-6 or abs(memory.x - memory.slot) > IN_SLOT:
+        return memory
+    side = 1 if (instant - memory.robot) % 2 == 0 else -1
+    view = memory.upper if side > 0 else memory.lower
+    if view.since is None or not _still(view.readings, view.since, obs.t) or not _resting(view, params.y0):
+        return memory
+    dx = _mean_dx(view)
+    if dx * side >= -MIN_GAP:
+        return memory
+    target = memory.x + dx
+    return _start(obs, memory, params, memory.robot + side, target, memory.slot)
+
+
+def _start(
+    obs: Observation, memory: Memory, params: ControllerParams, partner: int, target: float, old: float
+) -> Memory:
+    moving_left = target < memory.x
+    lane_y = params.y0 + (LANE if moving_left else -LANE)
+    return replace(
+        memory, phase=CLIMB, partner=partner, slot=target, old_slot=old, lane_y=lane_y, phase_since=obs.t
+    )
+
+
+def _hop(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
+    """Move to another resting height when a neighbour that must still be seen has been hidden too long."""
+    needs = ((memory.robot > 1, memory.lower), (memory.upper_exists, memory.upper))
+    for exists, view in needs:
+        hidden = view.hidden_since
+        if exists and not view.settled and hidden is not None and obs.t - hidden >= HOP_AFTER:
+            rest_y = keyed_uniform(memory.seed, memory.robot, memory.draws, -REST_BAND, REST_BAND)
+            lower = replace(memory.lower, hidden_since=obs.t) if memory.lower.hidden_since is not None else memory.lower
+            upper = replace(memory.upper, hidden_since=obs.t) if memory.upper.hidden_since is not None else memory.upper
+            return replace(memory, rest_y=rest_y, draws=memory.draws + 1, lower=lower, upper=upper)
+    return memory
+
+
+def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner: Fiducial | None) -> Memory:
+    """The phases of a swap: climb to the lane, travel along it, descend into the new slot."""
+    sign = 1.0 if memory.slot > memory.old_slot else -1.0
+    to_go = sign * (memory.slot - memory.x)
+    rest_y = params.y0 + memory.rest_y
+    phase = memory.phase
+    if phase == TRAVEL and to_go <= DESCENT_LEAD and partner is not None:
+        angle = obs.heading + partner.bearing
+        partner_x, partner_y = memory.x + partner.range * math.cos(angle), obs.y + partner.range * math.sin(angle)
+        if abs(partner_x - memory.slot) < UNDO_DISTANCE and abs(partner_y - params.y0) < RESTING:
+            return _undo(obs, memory)  # it rests in the slot I came for: it never decided to swap
+    if phase == DESCEND and obs.t - memory.phase_since > 4.0 * LANE / params.max_speed + 2.0:
+        return _undo(obs, memory)  # something sits in the slot and will not leave
+    if phase == CLIMB and abs(obs.y - memory.lane_y) < 0.1:
+        phase = TRAVEL
+    if phase == TRAVEL and to_go <= DESCENT_LEAD:
+        phase = DESCEND
+    if phase == DESCEND and abs(memory.x - memory.slot) < 2 * IN_SLOT and abs(obs.y - rest_y) < 0.1:
+        phase = REST  # which lines the robot up along x and closes the last centimetres
+    if phase != memory.phase:
+        memory = replace(memory, phase=phase, phase_since=obs.t)
+    return memory
+
+
+def _undo(obs: Observation, memory: Memory) -> Memory:
+    """The partner never left: take my old slot back (the set stays whole)."""
+    phase = DESCEND if memory.phase == DESCEND else TRAVEL
+    return replace(memory, phase=phase, slot=memory.old_slot, old_slot=memory.slot, phase_since=obs.t)
+
+
+def _desired_velocity(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[float, float, bool]:
+    """World-frame velocity for the current phase, and whether the robot must drive forward (laser side)."""
+    vmax = params.max_speed
+    rest_y = params.y0 + (memory.rest_y or 0.0)
+    sign = 1.0 if memory.slot > memory.old_slot else -1.0
+    if memory.phase == REST:
+        ex = memory.slot - memory.x if abs(memory.slot - memory.x) > SLOT_DEADBAND else 0.0
+        ey = rest_y - obs.y if abs(rest_y - obs.y) > 0.1 else 0.0
+        return (*_capped(POSITION_GAIN * ex, POSITION_GAIN * ey, vmax), False)
+    if memory.phase == CLIMB:
+        return 0.0, vmax if memory.lane_y > obs.y else -vmax, False
+    if memory.phase == TRAVEL:
+        return (*_capped(sign * vmax, POSITION_GAIN * (memory.lane_y - obs.y), vmax), True)
+    ex, ey = memory.slot - memory.x, rest_y - obs.y
+    distance = math.hypot(ex, ey)
+    speed = min(vmax, POSITION_GAIN * distance)
+    return ex / distance * speed if distance else 0.0, ey / distance * speed if distance else 0.0, False
+
+
+def _capped(vx: float, vy: float, vmax: float) -> tuple[float, float]:
+    speed = math.hypot(vx, vy)
+    return (vx, vy) if speed <= vmax else (vx / speed * vmax, vy / speed * vmax)
+
+
+def _drive(
+    obs: Observation,
+    memory: Memory,
+    params: ControllerParams,
+    vx: float,
+    vy: float,
+    forward_only: bool,
+    turn_first: bool,
+) -> Command:
+    """Follow (vx, vy): holonomic robots directly; unicycles turn toward it (or its opposite, backing) and
+    drive at |v| cos(error), slowed by whatever the laser sees in their path. With `turn_first` a unicycle
+    turns on the spot while more than TURN_FIRST off, so that a move in y does not shift it in x."""
+    speed = math.hypot(vx, vy)
+    if params.drive == "holonomic":
+        c, s = math.cos(obs.heading), math.sin(obs.heading)
+        return Command(memory.robot, obs.tick, c * vx + s * vy, -s * vx + c * vy, 0.0)
+    if speed == 0.0:
+        return Command(memory.robot, obs.tick, 0.0, 0.0, _turn_to_axis(obs.heading, params))
+    error = _wrap(obs.heading - math.atan2(vy, vx))
+    if not forward_only and abs(error) > math.pi / 2:
+        error = _wrap(error + math.pi)
+        linear = -speed * max(0.0, math.cos(error))
+    else:
+        linear = speed * max(0.0, math.cos(error))
+    if turn_first and abs(error) > TURN_FIRST:
+        linear = 0.0
+    if linear > 0.0 and params.collision_avoidance:
+        linear *= _clearance(obs, LANE_CORRIDOR if memory.phase == TRAVEL else CORRIDOR)
+    angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))
+    return Command(memory.robot, obs.tick, linear, 0.0, angular)
+
+
+def _turn_to_axis(heading: float, params: ControllerParams) -> float:
+    """At rest a robot lines its axis up with x, so that a swap starts by moving along x at once."""
+    error = _wrap(2.0 * heading) / 2.0  # to the nearest of 0 and pi
+    if abs(error) < math.radians(2.0):
+        return 0.0
+    return max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))
+
+
+def _clearance(obs: Observation, corridor: float) -> float:
+    """1 with a clear path ahead, falling to 0 at STOP_AT: the laser beams that hit within the robot's
+    corridor (`corridor` either side of its axis), by their distance ahead."""
+    if obs.laser is None:
+        return 1.0
+    scan = obs.laser
+    ranges = np.asarray(scan.ranges, dtype=float)
+    angles = scan.angle_min + scan.angle_increment * np.arange(ranges.size)
+    finite = np.isfinite(ranges)
+    ahead = ranges[finite] * np.cos(angles[finite])
+    side = np.abs(ranges[finite] * np.sin(angles[finite]))
+    blocking = ahead[(side < corridor) & (ahead > 0.0)]
+    if blocking.size == 0:
+        return 1.0
+    return float(np.clip((blocking.min() - STOP_AT) / (SLOW_FROM - STOP_AT), 0.0, 1.0))
+
+
+def _wrap(angle: float) -> float:
+    return math.atan2(math.sin(angle), math.cos(angle))
