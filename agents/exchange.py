@@ -40,25 +40,31 @@ from agents.controller import ALONE, BETWEEN, FIRST, LAST, keyed_uniform
 from agents.params import ControllerParams
 from agents.wire import Command, Fiducial, Observation, Status
 
-REST, CLIMB, TRAVEL, DESCEND = "rest", "climb", "travel", "descend"
+REST, CLIMB, TRAVEL, WAIT, DESCEND = "rest", "climb", "travel", "wait", "descend"
 
-DECIDE_EVERY = 0.5  # s between decision instants; pairs of one parity at a time
-STILL_WINDOW = 1.5  # s a partner must be seen, still, before a swap
-STILL_TOLERANCE = 0.07  # m: largest change of the mean distance over the window that counts as still
+DECIDE_EVERY = 1.5  # s between decision instants, pairs of one parity at a time: long enough for a robot
+# that decided at one instant to be seen moving (its first turn drives it 0.2-0.3 m along x) at the next
+STILL_WINDOW = 4.0  # s a partner must be seen standing still in x before a swap (longer than any climb)
+STILL_TOLERANCE = 0.04  # m: largest change of the mean range over the window that counts as still
 MIN_GAP = 0.3  # m: a pair closer than this is not judged out of order
+ANCHOR = 0.05  # m a robot may move along x and still count as standing still
 IN_SLOT = 0.1  # m: x error that counts as standing in the slot
 SLOT_DEADBAND = 0.02  # m: x error a resting robot leaves alone
 REST_BAND = 0.6  # m: resting heights are within this of the line
-RESTING = REST_BAND + 0.2  # m: a partner seen further from the line than this is on its way somewhere
 LANE = 1.3  # m: the lanes, above (left-movers) and below (right-movers) the resting band
+LOOKOUT = 2.0  # m: the height, above or below the lanes, at which a robot looks for a hidden neighbour
 DESCENT_LEAD = 0.5  # m before the new slot at which a robot in its lane turns down into it
-HOP_AFTER = 3.0  # s a needed neighbour may stay hidden before the robot changes its resting height
-UNDO_DISTANCE = 0.6  # m: a partner this close to my new slot never left it
+HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
+UNDO_DISTANCE = 0.6  # m: a partner this close to my new slot has not left it yet
+WAIT_AT_MOST = 6.0  # s above the new slot before giving it back (a partner that swaps leaves within 3 s)
+DESCEND_AT_MOST = 8.0  # s
+WAIT_SWAY, WAIT_PERIOD = 0.4, 2.0  # m/s and s of the sway of a waiting robot (+-0.13 m)
 CORRIDOR = 0.35  # m: half-width of the path the laser keeps clear; climbing and descending robots give way
 LANE_CORRIDOR = 0.22  # m: the same in a lane, narrower, so that a lane never waits for a robot beside it
 STOP_AT = 0.45  # m of clear path in front at which a robot stops (its own half length + 0.23 m)
 SLOW_FROM = 1.5  # m of clear path below which it slows
 POSITION_GAIN = 1.5  # 1/s: speed per metre of error near a target
+BACK_UP_TO = 0.5  # m: a resting robot backs up for moves this short rather than turn round (blind)
 TURN_FIRST = math.radians(20.0)  # a resting robot turns on the spot until this close to its direction
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
@@ -69,7 +75,7 @@ class View:
     sight, and whether it was last seen still and in order."""
 
     since: float | None = None
-    readings: tuple[tuple[float, float, float], ...] = ()  # (t, dx, its y), oldest first, within STILL_WINDOW
+    readings: tuple[tuple[float, float, float], ...] = ()  # (t, dx, range), oldest first, within STILL_WINDOW
     settled: bool = False
     hidden_since: float | None = None
 
@@ -91,6 +97,8 @@ class Memory:
     partner: int = 0
     lane_y: float = 0.0
     phase_since: float = 0.0
+    settled_since: float | None = None  # standing still in the slot since
+    anchor: tuple[float, float] | None = None  # where it stands still (x, y)
     lower: View = View()
     upper: View = View()
     seen_lower: bool = False
@@ -127,12 +135,13 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
         seen_upper=memory.seen_upper or upper is not None,
         upper_exists=memory.upper_exists or any(f.id > memory.robot for f in obs.fiducials),
     )
+    memory = _settle(obs, memory)
     if memory.phase == REST:
         memory = _decide(obs, memory, params)
     if memory.phase == REST:
         memory = _hop(obs, memory, params)
     else:
-        memory = _advance(obs, memory, params, lower if memory.partner < memory.robot else upper)
+        memory = _advance(obs, memory, params, memory.lower if memory.partner < memory.robot else memory.upper)
     vx, vy, forward_only = _desired_velocity(obs, memory, params)
     command = _drive(obs, memory, params, vx, vy, forward_only, turn_first=memory.phase == REST)
     return command, replace(memory, linear=command.linear, lateral=command.lateral)
@@ -167,9 +176,9 @@ def _look(view: View, reading: Fiducial | None, obs: Observation, memory: Memory
         hidden = view.hidden_since if view.hidden_since is not None else obs.t
         return replace(view, since=None, readings=(), hidden_since=hidden)
     angle = obs.heading + reading.bearing
-    dx, y = reading.range * math.cos(angle), obs.y + reading.range * math.sin(angle)
+    dx = reading.range * math.cos(angle)
     recent = tuple(r for r in view.readings if r[0] > obs.t - STILL_WINDOW - 1e-9)
-    readings = (*recent, (obs.t, dx, y))
+    readings = (*recent, (obs.t, dx, reading.range))
     since = view.since if view.since is not None else obs.t
     still = _still(readings, since, obs.t)
     settled = view.settled if still is None else still and dx * side > MIN_GAP
@@ -177,33 +186,44 @@ def _look(view: View, reading: Fiducial | None, obs: Observation, memory: Memory
 
 
 def _still(readings: tuple[tuple[float, float, float], ...], since: float, now: float) -> bool | None:
-    """Did the distance stay put over the whole window? None while the window is not yet full."""
+    """Did the distance between the two stay put over the whole window? None while the window is not yet
+    full. Judged on the range, which both robots of a pair measure alike to +-1.5 cm (the bearing's
+    noise, 3 degrees, would make them disagree), so that the two come to the same answer."""
     if now - since < STILL_WINDOW - 1e-9 or len(readings) < 3:
         return None
     third = max(1, len(readings) // 3)
-    first = sum(r[1] for r in readings[:third]) / third
-    last = sum(r[1] for r in readings[-third:]) / third
-    return abs(last - first) < STILL_TOLERANCE
-
-
-def _resting(view: View, y0: float) -> bool:
-    """Is the neighbour at a resting height (on average over the window, and now)?"""
-    mean_y = sum(r[2] for r in view.readings) / len(view.readings)
-    return abs(mean_y - y0) < RESTING and abs(view.readings[-1][2] - y0) < RESTING
+    first, last = readings[:third], readings[-third:]
+    return abs(sum(r[2] for r in last) - sum(r[2] for r in first)) / third < STILL_TOLERANCE
 
 
 def _mean_dx(view: View) -> float:
     return sum(r[1] for r in view.readings) / len(view.readings)
 
 
+def _settle(obs: Observation, memory: Memory) -> Memory:
+    """Start or stop the clock of standing still in the slot, in x (a resting robot may change height). A
+    robot offers to swap once it has stood so for half a STILL_WINDOW, and its partner once it saw the x
+    distance between them unchanged for the whole window: so whoever passes the partner's test passes its
+    own, and the two agree. A robot on its way to another slot never keeps its x for a whole window (its
+    climbs and descents are shorter), so nobody picks a partner that is busy."""
+    anchor = memory.anchor
+    if memory.phase != REST or abs(memory.x - memory.slot) > IN_SLOT:
+        return replace(memory, settled_since=None, anchor=None) if anchor is not None else memory
+    if anchor is None or abs(memory.x - anchor[0]) > ANCHOR:
+        return replace(memory, settled_since=obs.t, anchor=(memory.x, obs.y))
+    return memory
+
+
 def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
     """At a decision instant, swap slots with this instant's partner if the two stand still out of order."""
     instant = math.floor(obs.t / DECIDE_EVERY + 1e-6)
-    if abs(obs.t - instant * DECIDE_EVERY) > 1e-6 or abs(memory.x - memory.slot) > IN_SLOT:
+    if abs(obs.t - instant * DECIDE_EVERY) > 1e-6 or memory.settled_since is None:
+        return memory
+    if obs.t - memory.settled_since < STILL_WINDOW / 2:
         return memory
     side = 1 if (instant - memory.robot) % 2 == 0 else -1
     view = memory.upper if side > 0 else memory.lower
-    if view.since is None or not _still(view.readings, view.since, obs.t) or not _resting(view, params.y0):
+    if view.since is None or not _still(view.readings, view.since, obs.t):
         return memory
     dx = _mean_dx(view)
     if dx * side >= -MIN_GAP:
@@ -228,30 +248,34 @@ def _hop(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
     for exists, view in needs:
         hidden = view.hidden_since
         if exists and not view.settled and hidden is not None and obs.t - hidden >= HOP_AFTER:
-            rest_y = keyed_uniform(memory.seed, memory.robot, memory.draws, -REST_BAND, REST_BAND)
+            choice = keyed_uniform(memory.seed, memory.robot, memory.draws, -1.5, 1.5)
+            # A third of the hops go to another height in the band, the rest to a lookout above or below the
+            # lanes, from where the line of sight runs over everyone resting in the band.
+            rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(LOOKOUT, choice)
             lower = replace(memory.lower, hidden_since=obs.t) if memory.lower.hidden_since is not None else memory.lower
             upper = replace(memory.upper, hidden_since=obs.t) if memory.upper.hidden_since is not None else memory.upper
             return replace(memory, rest_y=rest_y, draws=memory.draws + 1, lower=lower, upper=upper)
     return memory
 
 
-def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner: Fiducial | None) -> Memory:
-    """The phases of a swap: climb to the lane, travel along it, descend into the new slot."""
+def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner: View) -> Memory:
+    """The phases of a swap: climb to the lane, travel along it, wait above the new slot until the partner
+    has left it, descend into it."""
     sign = 1.0 if memory.slot > memory.old_slot else -1.0
-    to_go = sign * (memory.slot - memory.x)
     rest_y = params.y0 + memory.rest_y
     phase = memory.phase
-    if phase == TRAVEL and to_go <= DESCENT_LEAD and partner is not None:
-        angle = obs.heading + partner.bearing
-        partner_x, partner_y = memory.x + partner.range * math.cos(angle), obs.y + partner.range * math.sin(angle)
-        if abs(partner_x - memory.slot) < UNDO_DISTANCE and abs(partner_y - params.y0) < RESTING:
-            return _undo(obs, memory)  # it rests in the slot I came for: it never decided to swap
-    if phase == DESCEND and obs.t - memory.phase_since > 4.0 * LANE / params.max_speed + 2.0:
-        return _undo(obs, memory)  # something sits in the slot and will not leave
     if phase == CLIMB and abs(obs.y - memory.lane_y) < 0.1:
         phase = TRAVEL
-    if phase == TRAVEL and to_go <= DESCENT_LEAD:
-        phase = DESCEND
+    if phase == TRAVEL and sign * (memory.slot - memory.x) <= DESCENT_LEAD:
+        phase = WAIT
+    if phase == WAIT:
+        occupied = partner.readings and abs(memory.x + partner.readings[-1][1] - memory.slot) < UNDO_DISTANCE
+        if not occupied:
+            phase = DESCEND
+        elif obs.t - memory.phase_since > WAIT_AT_MOST:
+            return _undo(obs, memory)  # it still stands in the slot I came for: it never decided to swap
+    if phase == DESCEND and obs.t - memory.phase_since > DESCEND_AT_MOST:
+        return _undo(obs, memory)  # something (hidden) sits in the slot and will not leave
     if phase == DESCEND and abs(memory.x - memory.slot) < 2 * IN_SLOT and abs(obs.y - rest_y) < 0.1:
         phase = REST  # which lines the robot up along x and closes the last centimetres
     if phase != memory.phase:
@@ -260,28 +284,30 @@ def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner
 
 
 def _undo(obs: Observation, memory: Memory) -> Memory:
-    """The partner never left: take my old slot back (the set stays whole)."""
-    phase = DESCEND if memory.phase == DESCEND else TRAVEL
-    return replace(memory, phase=phase, slot=memory.old_slot, old_slot=memory.slot, phase_since=obs.t)
+    """The partner never left: take my old slot back (the set stays whole), along the lane I am in."""
+    return replace(memory, phase=TRAVEL, slot=memory.old_slot, old_slot=memory.slot, phase_since=obs.t)
 
 
 def _desired_velocity(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[float, float, bool]:
-    """World-frame velocity for the current phase, and whether the robot must drive forward (laser side)."""
+    """World-frame velocity for the current phase, and whether the robot must drive forward, where its laser
+    looks (everything but the last centimetres along x in a slot)."""
     vmax = params.max_speed
     rest_y = params.y0 + (memory.rest_y or 0.0)
     sign = 1.0 if memory.slot > memory.old_slot else -1.0
     if memory.phase == REST:
         ex = memory.slot - memory.x if abs(memory.slot - memory.x) > SLOT_DEADBAND else 0.0
         ey = rest_y - obs.y if abs(rest_y - obs.y) > 0.1 else 0.0
-        return (*_capped(POSITION_GAIN * ex, POSITION_GAIN * ey, vmax), False)
+        return (*_capped(POSITION_GAIN * ex, POSITION_GAIN * ey, vmax), abs(ey) > BACK_UP_TO)
     if memory.phase == CLIMB:
-        return 0.0, vmax if memory.lane_y > obs.y else -vmax, False
+        return 0.0, vmax if memory.lane_y > obs.y else -vmax, True
     if memory.phase == TRAVEL:
         return (*_capped(sign * vmax, POSITION_GAIN * (memory.lane_y - obs.y), vmax), True)
+    if memory.phase == WAIT:
+        return 0.0, 0.0, True  # `_drive` sways it
     ex, ey = memory.slot - memory.x, rest_y - obs.y
     distance = math.hypot(ex, ey)
     speed = min(vmax, POSITION_GAIN * distance)
-    return ex / distance * speed if distance else 0.0, ey / distance * speed if distance else 0.0, False
+    return ex / distance * speed if distance else 0.0, ey / distance * speed if distance else 0.0, True
 
 
 def _capped(vx: float, vy: float, vmax: float) -> tuple[float, float]:
@@ -302,6 +328,8 @@ def _drive(
     drive at |v| cos(error), slowed by whatever the laser sees in their path. With `turn_first` a unicycle
     turns on the spot while more than TURN_FIRST off, so that a move in y does not shift it in x."""
     speed = math.hypot(vx, vy)
+    if memory.phase == WAIT and params.drive != "holonomic":
+        return Command(memory.robot, obs.tick, _sway(obs, memory), 0.0, 0.0)
     if params.drive == "holonomic":
         c, s = math.cos(obs.heading), math.sin(obs.heading)
         return Command(memory.robot, obs.tick, c * vx + s * vy, -s * vx + c * vy, 0.0)
@@ -319,6 +347,12 @@ def _drive(
         linear *= _clearance(obs, LANE_CORRIDOR if memory.phase == TRAVEL else CORRIDOR)
     angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))
     return Command(memory.robot, obs.tick, linear, 0.0, angular)
+
+
+def _sway(obs: Observation, memory: Memory) -> float:
+    """Forward and back along the axis, +-0.13 m: what a robot waiting above its new slot does, so that its
+    neighbours see it moving (they judge a partner by the range to it staying put)."""
+    return WAIT_SWAY * math.cos(2.0 * math.pi * (obs.t - memory.phase_since) / WAIT_PERIOD)
 
 
 def _turn_to_axis(heading: float, params: ControllerParams) -> float:
