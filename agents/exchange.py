@@ -52,6 +52,7 @@ IN_SLOT = 0.1  # m: x error that counts as standing in the slot
 SLOT_DEADBAND = 0.02  # m: x error a resting robot leaves alone
 REST_BAND = 0.6  # m: resting heights are within this of the line
 LANE = 1.3  # m: the lanes, above (left-movers) and below (right-movers) the resting band
+CLIMB_SLANT, BACK_OFF = 0.25, 0.3  # a climb backs off along x at 0.25 of its speed, for at most 0.3 m
 LOOKOUT = 2.0  # m: the height, above or below the lanes, at which a robot looks for a hidden neighbour
 DESCENT_LEAD = 0.5  # m before the new slot at which a robot in its lane turns down into it
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
@@ -237,9 +238,7 @@ def _start(
 ) -> Memory:
     moving_left = target < memory.x
     lane_y = params.y0 + (LANE if moving_left else -LANE)
-    return replace(
-        memory, phase=CLIMB, partner=partner, slot=target, old_slot=old, lane_y=lane_y, phase_since=obs.t
-    )
+    return replace(memory, phase=CLIMB, partner=partner, slot=target, old_slot=old, lane_y=lane_y, phase_since=obs.t)
 
 
 def _hop(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
@@ -299,7 +298,10 @@ def _desired_velocity(obs: Observation, memory: Memory, params: ControllerParams
         ey = rest_y - obs.y if abs(rest_y - obs.y) > 0.1 else 0.0
         return (*_capped(POSITION_GAIN * ex, POSITION_GAIN * ey, vmax), abs(ey) > BACK_UP_TO)
     if memory.phase == CLIMB:
-        return 0.0, vmax if memory.lane_y > obs.y else -vmax, True
+        # Slant away from the new slot, up to BACK_OFF: the two of a pair part along x while they cross
+        # each other's height, and keep moving along x, which tells their other neighbours they are busy.
+        back = -sign * CLIMB_SLANT * vmax if sign * (memory.x - memory.old_slot) > -BACK_OFF else 0.0
+        return (*_capped(back, vmax if memory.lane_y > obs.y else -vmax, vmax), True)
     if memory.phase == TRAVEL:
         return (*_capped(sign * vmax, POSITION_GAIN * (memory.lane_y - obs.y), vmax), True)
     if memory.phase == WAIT:

@@ -5,11 +5,12 @@ the id, the run's seed and the controller parameters), then, in this order so th
 that cannot hear it yet: subscribes to its observations and to the run's events, watches the world's liveliness
 token, and declares its own token. It prints `robot <id> ready ...` on stderr once live.
 
-Each observation runs the `step` of the controller the parameters name (`agents.controllers`) exactly once, in
-arrival order, starting from its `initial_memory(id, seed)`; the command goes to the world and `status(...)` to the robot's
-status key. The zenoh callbacks only push into a queue; the main thread pops from it with a timeout, so it
-notices a signal or a vanished world. It ends with 0 when the world announces "finished" or on SIGINT/SIGTERM,
-and with 1 when the claim fails or the world's token has been gone for longer than WORLD_GRACE seconds.
+Each observation runs the `step` of the controller the parameters name (`agents.controllers`) exactly once,
+in arrival order, starting from its `initial_memory(id, seed)`; the command goes to the world and `status(...)`
+to the robot's status key. The zenoh callbacks only push into a queue; the main thread pops from it with a
+timeout, so it notices a signal or a vanished world. It ends with 0 when the world announces "finished" or on
+SIGINT/SIGTERM, and with 1 when the claim fails or the world's token has been gone for longer than WORLD_GRACE
+seconds.
 Observations that do not decode (or are for another robot) are counted and logged, never a crash.
 """
 
