@@ -55,25 +55,24 @@ def test_ideal_sorts_any_permutation_and_is_the_flow(n: int, seed: int) -> None:
     scenario = sc.load("random", robots=n, seed=seed, profile="ideal")
     report, xs, ys = run_with_trajectory(scenario)
     check_ideal(report, scenario, set_tolerance=0.01)
-    # The robots' motion is the sorter's flow, discretised as the robots do (Adams-Bashforth 2 on
-    # zero-order-hold ticks), to well within 1 cm; the rank-1 robot's y is not part of the flow.
-    x_flow, yp_flow = flow(scenario, len(xs), "ab2")
+    # The robots' motion is the sorter's flow, discretised as the robots do (Adams-Bashforth of the
+    # profile's order on zero-order-hold ticks), to well within 1 cm; the rank-1 robot's y is not part of it.
+    assert scenario.profile.controller.integration == "ab4"
+    x_flow, yp_flow = flow(scenario, len(xs), scenario.profile.controller.integration)
     assert np.max(np.abs(xs - x_flow)) < 0.01
     assert np.max(np.abs(ys[:, 1:] - scenario.y0 - yp_flow[:, 1:])) < 0.01
 
 
 def test_ideal_sorts_sixteen_robots_at_the_default_tick() -> None:
     scenario = sc.load("random", robots=16, seed=1, profile="ideal")
-    check_ideal(simulate(scenario), scenario, set_tolerance=0.02)
+    check_ideal(simulate(scenario), scenario, set_tolerance=0.002)  # AB4: 0.1 mm measured (AB2: 8 mm)
 
 
-def test_ideal_sorts_thirty_two_robots_and_keeps_their_positions_with_a_finer_tick() -> None:
-    # The AB2 error grows with n: at the default 5 ms tick 32 robots end 13 cm off their initial set; the
-    # error is O(tick^2), so at 2.5 ms they keep it to a few centimetres (3.0 cm measured).
-    layout = sc.load("random", robots=32, seed=1, profile="ideal")
-    robots = [{"id": r.id, "x": r.x} for r in layout.robots]
-    scenario = sc.from_dict({"name": "random-32", "profile": "ideal", "robots": robots, "world": {"tick": 0.0025}})
-    check_ideal(simulate(scenario), scenario, set_tolerance=0.05)
+def test_ideal_keeps_the_set_of_twenty_robots_to_a_millimetre_at_the_default_tick() -> None:
+    # The AB4 error grows with n (24 robots: 1-3 mm, 32: 1.4 cm, 48: 21-25 cm in the sorter at this tick),
+    # AB2's far faster (24: 3-5 cm, 32: 13 cm, 48: 1.3 m).
+    scenario = sc.load("random", robots=20, seed=7, profile="ideal")
+    check_ideal(simulate(scenario), scenario, set_tolerance=0.003)
 
 
 @pytest.mark.parametrize("name", ["paper-a", "paper-i"])

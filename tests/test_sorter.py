@@ -138,6 +138,39 @@ def test_euler_tiny_dt_matches_qr() -> None:
     assert np.max(np.abs(bq10 - bq)) < 1e-12 and np.max(np.abs(aq10 - aq)) < 1e-12
 
 
+def test_adams_bashforth_weights_start_up_and_order() -> None:
+    for order, weights in sorter.ADAMS_BASHFORTH.items():
+        assert sum(weights) == pytest.approx(1.0) and len(weights) == order  # consistent: f constant is exact
+    # While fewer rates are known the lower orders stand in: Euler, then AB2, ...
+    assert sorter.adams_bashforth((2.0,), 4) == 2.0
+    assert sorter.adams_bashforth((2.0, 1.0), 4) == 1.5 * 2.0 - 0.5 * 1.0
+    assert sorter.adams_bashforth((3.0, 2.0, 1.0, 0.0), 4) == pytest.approx(55 / 8 - 59 / 12 + 37 / 24)
+    # From a small off-diagonal, as the robots start, the start-up costs nothing: halving dt divides AB4's
+    # error at t = 4 s by about 2^4 or more (31 measured), and AB4 beats AB2 at the same dt by far (65x).
+    b0, a0 = np.array([3.0, 1.0, 6.0, 2.0]), np.full(3, 1e-3)
+    exact, _ = sorter.integrate(b0, a0, dt=0.001, steps=4000, integrator="qr")
+    error = {}
+    for integrator in ("ab2", "ab4"):
+        for dt in (0.02, 0.01):
+            b, _ = sorter.integrate(b0, a0, dt=dt, steps=round(4.0 / dt), integrator=integrator)
+            error[integrator, dt] = np.max(np.abs(b - exact))
+    assert error["ab4", 0.02] / error["ab4", 0.01] > 12.0
+    assert error["ab4", 0.01] < error["ab2", 0.01] / 20.0
+
+
+def test_ab4_keeps_the_set_of_twenty_four_robots_where_ab2_drifts() -> None:
+    # The ideal profile's robots at its 5 ms tick: 24 robots in a random order end within 3 mm of their
+    # initial set with AB4 (1-2.7 mm measured on three orders), where AB2 ends 3-5 cm off.
+    x0 = np.random.default_rng(2).permutation(24).astype(float)
+    b0, a0 = sorter.robots_to_sorter(x0, 0.01)
+    drift = {}
+    for integrator in ("ab2", "ab4"):
+        b, _ = sorter.integrate(b0, a0, dt=0.005, steps=40000, integrator=integrator)
+        assert np.all(np.diff(b) < 0)  # sorted (descending in the sorter's index)
+        drift[integrator] = np.max(np.abs(np.sort(b) - np.sort(b0)))
+    assert drift["ab4"] < 0.005 < 0.03 < drift["ab2"]
+
+
 def test_rates_and_small_cases() -> None:
     db, da = sorter.toda_rates([3.0, 1.0, 6.0], [0.5, -2.0])
     assert np.allclose(db, [2 * 0.25, 2 * (4.0 - 0.25), -2 * 4.0])

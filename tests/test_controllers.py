@@ -1,0 +1,64 @@
+"""The controller registry: a name picks the controller wherever parameters travel, and a bad name is an
+error that names the key."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from agents import controller, controllers, exchange
+from agents.params import ControllerParams
+from agents.wire import ClaimReply, decode, encode, params_to_dict
+from world import scenario as sc
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = {"name": "t", "robots": [{"id": 1, "x": 0.0}, {"id": 2, "x": 1.0}]}
+
+
+def test_the_registry_holds_both_controllers_and_paper_is_the_default() -> None:
+    assert set(controllers.CONTROLLERS) == {"paper", "exchange"}
+    assert controllers.get("paper").step is controller.step
+    assert controllers.get("exchange").step is exchange.step
+    assert ControllerParams().name == "paper"
+    assert sc.load("paper-a").profile.controller.name == "paper"
+
+
+def test_an_unknown_name_is_refused_naming_the_key() -> None:
+    with pytest.raises(ValueError, match="controller.name must be one of 'paper', 'exchange', got 'nope'"):
+        controllers.get("nope")
+    assert ControllerParams(name="nope").validate() == ["controller.name must be 'paper' or 'exchange', got 'nope'"]
+    with pytest.raises(sc.ScenarioError, match="controller.name must be 'paper' or 'exchange', got 'nope'"):
+        sc.from_dict({**BASE, "controller": {"name": "nope"}})
+    with pytest.raises(sc.ScenarioError, match="controller.name must be str, got 3"):
+        sc.from_dict({**BASE, "controller": {"name": 3}})
+
+
+def test_the_name_comes_from_the_scenario_file_or_the_override() -> None:
+    assert sc.from_dict({**BASE, "controller": {"name": "exchange"}}).profile.controller.name == "exchange"
+    assert sc.load("random", robots=3, controller="exchange").profile.controller.name == "exchange"
+    with pytest.raises(sc.ScenarioError, match="controller.name"):
+        sc.load("random", robots=3, controller="nope")
+
+
+def test_the_name_travels_in_the_claim_reply() -> None:
+    params = replace(ControllerParams(), name="exchange")
+    reply = decode(encode(ClaimReply(robot=2, run="r", seed=1, params=params_to_dict(params))), ClaimReply)
+    assert reply.controller_params().name == "exchange"
+    assert controllers.get(reply.controller_params().name) is controllers.CONTROLLERS["exchange"]
+
+
+def test_sim_takes_the_controller_by_name() -> None:
+    command = [sys.executable, "-m", "tools.cli", "sim", "--scenario", "random", "--robots", "3", "--seed", "2"]
+    ran = subprocess.run(
+        [*command, "--controller", "exchange", "--max-time", "3", "--json"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert ran.returncode == 1, ran.stderr  # not converged in 3 s, but it ran the exchange controller
+    assert json.loads(ran.stdout)["sim_time"] == pytest.approx(3.0)
+    refused = subprocess.run([*command, "--controller", "nope"], cwd=ROOT, capture_output=True, text=True)
+    assert refused.returncode == 2
+    assert "controller.name must be 'paper' or 'exchange', got 'nope'" in refused.stderr
