@@ -14,19 +14,24 @@ its laser, its rank (and, like `infer_neighbours`, that r + 1 exists once some h
 measures its own x displacement by integrating its commands over the measured heading (odometry), which is
 exact while it touches nobody.
 
-Agreeing without talking. Both robots of a pair must decide to swap at the same tick. They look at the same
-thing: the x distance between them, which each measures (with independent noise) from its fiducial reading.
-Decisions are taken only at instants t = k * DECIDE_EVERY (every robot has the clock), and at instant k only
-the pairs (r, r + 1) with r = k mod 2 may swap, so no robot is asked by both neighbours at once. A pair
-swaps when both are resting in their slots, they have seen each other for the whole STILL_WINDOW, the
-distance between them did not change over it (so neither was moving), and they are out of order by more
-than MIN_GAP. A robot that starts a swap first lunges along x, so that its other neighbour, at the next
-instant, sees it moving and does not pick it. Should one of the pair still decide alone, it finds the other
-still in the slot it came for and goes back (`undo`), which restores the set.
+Agreeing without talking. Both robots of a pair must decide to swap at the same tick, from what each sees of
+the other. Decisions are taken only at instants t = k * DECIDE_EVERY (every robot has the clock), and at
+instant k only the pairs (r, r + 1) with r = k mod 2 may swap, so no robot is asked by both neighbours at once.
+A pair swaps when each has stood still in its slot for half a STILL_WINDOW, each has seen the other for the
+whole window with the range between them unchanged (the range, not the bearing: both measure it alike, to
++-1.5 cm, so they come to the same answer), and they are out of order by more than MIN_GAP. A robot on its
+way never keeps its range to its neighbours for a whole window: it climbs slanting along x, travels, and
+sways while it waits above its new slot. Should one of the pair still decide alone, it finds the other
+still in the slot it came for, or leaving for somewhere else, and goes back (`undo`): the set stays whole.
 
 Resting heights. The robots rest off the line, at heights in +-REST_BAND spread by rank, so that lines of
 sight run between bodies. A robot whose neighbour it must still see (never seen, or last seen moving or out
-of order) has been hidden for HOP_AFTER seconds moves to another height, which opens other lines of sight.
+of order) has been hidden for HOP_AFTER seconds moves to another height in the band, or to a lookout above
+or below the lanes, which opens other lines of sight.
+
+Limits (measured, docs/controller.md): it sorts about half of the lifelike 8-robot runs, on the initial set
+to a few centimetres when it does; the others end with two robots claiming one slot, after a robot that was
+blocked in traffic (so standing still) was taken for one at rest.
 """
 
 from __future__ import annotations
@@ -268,11 +273,11 @@ def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner
     if phase == TRAVEL and sign * (memory.slot - memory.x) <= DESCENT_LEAD:
         phase = WAIT
     if phase == WAIT:
-        occupied = partner.readings and abs(memory.x + partner.readings[-1][1] - memory.slot) < UNDO_DISTANCE
-        if not occupied:
+        verdict = _partner_verdict(memory, partner)
+        if verdict == "undo" or (verdict == "wait" and obs.t - memory.phase_since > WAIT_AT_MOST):
+            return _undo(obs, memory)  # it stays in the slot I came for, or went elsewhere: no swap with me
+        if verdict == "go":
             phase = DESCEND
-        elif obs.t - memory.phase_since > WAIT_AT_MOST:
-            return _undo(obs, memory)  # it still stands in the slot I came for: it never decided to swap
     if phase == DESCEND and obs.t - memory.phase_since > DESCEND_AT_MOST:
         return _undo(obs, memory)  # something (hidden) sits in the slot and will not leave
     if phase == DESCEND and abs(memory.x - memory.slot) < 2 * IN_SLOT and abs(obs.y - rest_y) < 0.1:
@@ -280,6 +285,20 @@ def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner
     if phase != memory.phase:
         memory = replace(memory, phase=phase, phase_since=obs.t)
     return memory
+
+
+def _partner_verdict(memory: Memory, partner: View) -> str:
+    """Above the new slot: "wait" while the partner still stands in it, "go" once it has left for my old
+    slot (or cannot be seen), "undo" when it left for somewhere else (it is swapping with its other
+    neighbour, and took me for a robot at rest)."""
+    if not partner.readings:
+        return "go"
+    now_x = memory.x + partner.readings[-1][1]
+    then_x = memory.x + partner.readings[0][1]
+    if abs(now_x - memory.slot) < UNDO_DISTANCE:
+        return "wait"
+    closing = abs(then_x - memory.old_slot) - abs(now_x - memory.old_slot)
+    return "go" if closing > UNDO_DISTANCE / 2 or abs(now_x - memory.old_slot) < UNDO_DISTANCE else "undo"
 
 
 def _undo(obs: Observation, memory: Memory) -> Memory:
