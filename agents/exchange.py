@@ -62,9 +62,10 @@ LOOKOUT = 2.0  # m: the height, above or below the lanes, at which a robot looks
 DESCENT_LEAD = 0.5  # m before the new slot at which a robot in its lane turns down into it
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
 UNDO_DISTANCE = 0.6  # m: a partner this close to my new slot has not left it yet
-WAIT_AT_MOST = 6.0  # s above the new slot before giving it back (a partner that swaps leaves within 3 s)
+WAIT_AT_MOST = 6.0  # s above the new slot before giving it back (a partner that swaps leaves within 3-6 s)
 DESCEND_AT_MOST = 8.0  # s
 WAIT_SWAY, WAIT_PERIOD = 0.4, 2.0  # m/s and s of the sway of a waiting robot (+-0.13 m)
+BLOCKED_BACK = 0.2  # m/s a blocked robot backs off for half a second every WAIT_PERIOD
 CORRIDOR = 0.35  # m: half-width of the path the laser keeps clear; climbing and descending robots give way
 LANE_CORRIDOR = 0.22  # m: the same in a lane, narrower, so that a lane never waits for a robot beside it
 STOP_AT = 0.45  # m of clear path in front at which a robot stops (its own half length + 0.23 m)
@@ -366,6 +367,8 @@ def _drive(
         linear = 0.0
     if linear > 0.0 and params.collision_avoidance:
         linear *= _clearance(obs, LANE_CORRIDOR if memory.phase == TRAVEL else CORRIDOR)
+        if linear == 0.0 and memory.phase != REST and (obs.t - memory.phase_since) % WAIT_PERIOD < 0.5:
+            linear = -BLOCKED_BACK  # blocked on its way: back off a little now and then, to be seen moving
     angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))
     return Command(memory.robot, obs.tick, linear, 0.0, angular)
 
