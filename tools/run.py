@@ -158,6 +158,7 @@ class Orchestra:
             ("--robots", a.robots),
             ("--seed", a.seed),
             ("--max-time", a.max_time),
+            ("--controller", a.controller),
             ("--stats", a.stats),
         ):
             if value is not None:
