@@ -15,7 +15,7 @@ import multiprocessing
 import os
 import statistics
 import sys
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 BASELINE = "paper"
@@ -119,8 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"compare_controllers: {exc}", file=sys.stderr)
         return 2
+    results = []
     with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        results = list(pool.map(run_one, jobs))
+        for future in as_completed([pool.submit(run_one, job) for job in jobs]):
+            results.append(future.result())
+            print(json.dumps(results[-1]), file=sys.stderr, flush=True)  # progress, one run per line
+    results.sort(key=lambda r: (r["n"], r["controller"] != BASELINE, r["controller"], r["seed"]))
     rows = table(results)
     if args.json:
         print(json.dumps({"argv": sys.argv, "runs": results, "table": rows}))
