@@ -63,13 +63,18 @@ class Memory:
 
     @property
     def role(self) -> str:
-        if self.seen_lower and self.seen_upper:
-            return BETWEEN
-        if self.seen_upper:
-            return FIRST
-        if self.seen_lower:
-            return LAST
-        return ALONE
+        return role_of(self.seen_lower, self.seen_upper)
+
+
+def role_of(seen_lower: bool, seen_upper: bool) -> str:
+    """The role of a robot that has seen its lower and/or upper neighbour."""
+    if seen_lower and seen_upper:
+        return BETWEEN
+    if seen_upper:
+        return FIRST
+    if seen_lower:
+        return LAST
+    return ALONE
 
 
 def initial_memory(robot: int, seed: int) -> Memory:

@@ -41,7 +41,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from agents.controller import ALONE, BETWEEN, FIRST, LAST, keyed_uniform
+from agents import controller
+from agents.controller import keyed_uniform, role_of
 from agents.params import ControllerParams
 from agents.wire import Command, Fiducial, Observation, Status
 
@@ -78,8 +79,8 @@ GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 @dataclass(frozen=True)
 class View:
-    """What a robot has seen of one neighbour: recent x distances (neighbour minus me) since it came into
-    sight, and whether it was last seen still and in order."""
+    """What a robot has seen of one neighbour since it came into sight: recent readings (x distance,
+    neighbour minus me, and range), and whether it was last seen still and in order."""
 
     since: float | None = None
     readings: tuple[tuple[float, float, float], ...] = ()  # (t, dx, range), oldest first, within STILL_WINDOW
@@ -105,7 +106,7 @@ class Memory:
     lane_y: float = 0.0
     phase_since: float = 0.0
     settled_since: float | None = None  # standing still in the slot since
-    anchor: tuple[float, float] | None = None  # where it stands still (x, y)
+    anchor: float | None = None  # the x where it stands still
     lower: View = View()
     upper: View = View()
     seen_lower: bool = False
@@ -114,9 +115,11 @@ class Memory:
 
     @property
     def role(self) -> str:
-        if self.seen_lower and self.seen_upper:
-            return BETWEEN
-        return FIRST if self.seen_upper else LAST if self.seen_lower else ALONE
+        return role_of(self.seen_lower, self.seen_upper)
+
+    @property
+    def state(self) -> str:
+        return self.phase
 
 
 def initial_memory(robot: int, seed: int) -> Memory:
@@ -125,9 +128,8 @@ def initial_memory(robot: int, seed: int) -> Memory:
 
 
 def status(memory: Memory, tick: int) -> Status:
-    neighbours = ((memory.robot - 1, memory.seen_lower), (memory.robot + 1, memory.seen_upper))
-    seen = tuple(robot_id for robot_id, flag in neighbours if flag)
-    return Status(robot=memory.robot, tick=tick, role=memory.role, state=memory.phase, seen=seen)
+    """The robot's status message: the paper controller's, with the phase of a swap as its state."""
+    return controller.status(memory, tick)  # type: ignore[arg-type]  # the same fields, by name
 
 
 def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Command, Memory]:
@@ -216,8 +218,8 @@ def _settle(obs: Observation, memory: Memory) -> Memory:
     anchor = memory.anchor
     if memory.phase != REST or abs(memory.x - memory.slot) > IN_SLOT:
         return replace(memory, settled_since=None, anchor=None) if anchor is not None else memory
-    if anchor is None or abs(memory.x - anchor[0]) > ANCHOR:
-        return replace(memory, settled_since=obs.t, anchor=(memory.x, obs.y))
+    if anchor is None or abs(memory.x - anchor) > ANCHOR:
+        return replace(memory, settled_since=obs.t, anchor=memory.x)
     return memory
 
 
