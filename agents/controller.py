@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from agents.params import ControllerParams
+from agents.sorter import adams_bashforth
 from agents.wire import Command, Observation, Status
 
 # Controller states (Fig. 3).
@@ -56,19 +57,24 @@ class Memory:
     avoid_until: float = -math.inf
     avoid_turn: float = 0.0
     direction: tuple[float, float] = (0.0, 0.0)
-    previous_velocity: tuple[float, float] | None = None
+    previous_velocities: tuple[tuple[float, float], ...] = ()  # newest first, for integration "abK"
     sweep_until: float | None = None
     sweep_sign: float = 1.0
 
     @property
     def role(self) -> str:
-        if self.seen_lower and self.seen_upper:
-            return BETWEEN
-        if self.seen_upper:
-            return FIRST
-        if self.seen_lower:
-            return LAST
-        return ALONE
+        return role_of(self.seen_lower, self.seen_upper)
+
+
+def role_of(seen_lower: bool, seen_upper: bool) -> str:
+    """The role of a robot that has seen its lower and/or upper neighbour."""
+    if seen_lower and seen_upper:
+        return BETWEEN
+    if seen_upper:
+        return FIRST
+    if seen_lower:
+        return LAST
+    return ALONE
 
 
 def initial_memory(robot: int, seed: int) -> Memory:
@@ -114,15 +120,12 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     vx, vy, state = _desired_velocity(obs, memory, params, lower, upper, hidden)
     speed = math.hypot(vx, vy)
     direction = (vx / speed, vy / speed) if state == FLOW and speed > 0.0 else memory.direction
-    previous = memory.previous_velocity if state == FLOW else None
-    memory = replace(
-        memory,
-        state=state,
-        direction=direction,
-        previous_velocity=(vx, vy) if state == FLOW and params.integration == "ab2" else None,
-    )
-    if previous is not None:
-        vx, vy = 1.5 * vx - 0.5 * previous[0], 1.5 * vy - 0.5 * previous[1]
+    order = int(params.integration[2:]) if params.integration.startswith("ab") else 1
+    rates = ((vx, vy), *memory.previous_velocities)[:order] if state == FLOW else ()
+    memory = replace(memory, state=state, direction=direction, previous_velocities=rates[: order - 1])
+    if len(rates) > 1:
+        vx = adams_bashforth(tuple(rate[0] for rate in rates), order)
+        vy = adams_bashforth(tuple(rate[1] for rate in rates), order)
         speed = math.hypot(vx, vy)
     if speed > params.max_speed:
         vx, vy = vx / speed * params.max_speed, vy / speed * params.max_speed
@@ -199,10 +202,10 @@ def _steer(vx: float, vy: float, speed: float, heading: float, params: Controlle
     """Eq. 10-11 with the sign corrected: turn toward the desired direction, drive at |v| cos(error)."""
     if speed == 0.0:
         return 0.0, 0.0, 0.0
-    error = _wrap(heading - math.atan2(vy, vx))
+    error = wrap(heading - math.atan2(vy, vx))
     linear = speed * math.cos(error)
     if params.reverse and abs(error) > math.pi / 2:
-        error = _wrap(error + math.pi)  # align the robot's axis with v and back along it
+        error = wrap(error + math.pi)  # align the robot's axis with v and back along it
     angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * error))
     return linear, 0.0, angular
 
@@ -237,10 +240,14 @@ def _nearest_in_front(obs: Observation, half_angle: float) -> tuple[float, float
     return float(ranges[index]), float(angles[index])
 
 
+def keyed_uniform(seed: int, robot: int, draws: int, low: float, high: float) -> float:
+    """A reproducible draw from U(low, high) from the stream keyed by (seed, robot, draw count)."""
+    return float(np.random.default_rng([seed, robot, draws]).uniform(low, high))
+
+
 def _uniform(memory: Memory, low: float, high: float) -> tuple[float, Memory]:
-    """A reproducible draw from U(low, high): the stream is keyed by (seed, robot, draw count)."""
-    value = np.random.default_rng([memory.seed, memory.robot, memory.draws]).uniform(low, high)
-    return float(value), replace(memory, draws=memory.draws + 1)
+    value = keyed_uniform(memory.seed, memory.robot, memory.draws, low, high)
+    return value, replace(memory, draws=memory.draws + 1)
 
 
 def _to_body(vx: float, vy: float, heading: float) -> tuple[float, float]:
@@ -248,5 +255,6 @@ def _to_body(vx: float, vy: float, heading: float) -> tuple[float, float]:
     return c * vx + s * vy, -s * vx + c * vy
 
 
-def _wrap(angle: float) -> float:
+def wrap(angle: float) -> float:
+    """`angle` (rad) wrapped to (-pi, pi]."""
     return math.atan2(math.sin(angle), math.cos(angle))

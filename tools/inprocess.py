@@ -1,21 +1,24 @@
 """The in-process loop: the world and every robot's controller, tick by tick, in one process.
 
 This is one of the two thin loops around the same `controller.step` (the other is the robot process,
-agents/robot.py); in lockstep the distributed run ends on exactly the floats of this one.
+agents/robot.py), running the controller the scenario names (`agents.controllers`); in lockstep the
+distributed run ends on exactly the floats of this one.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
-from agents import controller
+from agents import controllers
 from agents.wire import Command, Observation, WorldState
 from world.loop import TickHook, TickLoop
 from world.monitor import RunSummary
 from world.scenario import Scenario
 
-# Called once per tick with what was observed, what was commanded, and the ground truth that followed.
-TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, controller.Memory], WorldState], None]
+# Called once per tick with what was observed, what was commanded, each robot's controller memory, and the
+# ground truth that followed.
+TickObserver = Callable[[dict[int, Observation], dict[int, Command], dict[int, Any], WorldState], None]
 
 
 def simulate(
@@ -30,12 +33,13 @@ def simulate(
     for hook in on_start:
         hook(loop.initial)
     params = scenario.profile.controller
-    memories = {spec.id: controller.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
+    brain = controllers.get(params.name)
+    memories = {spec.id: brain.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
     while loop.running:
         observations = loop.world.observe()
         commands = {}
         for robot_id, obs in observations.items():
-            commands[robot_id], memories[robot_id] = controller.step(obs, memories[robot_id], params)
+            commands[robot_id], memories[robot_id] = brain.step(obs, memories[robot_id], params)
         state = loop.step(commands)
         for observer in observers:
             observer(observations, commands, memories, state)

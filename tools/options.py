@@ -16,12 +16,18 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", type=int, help="number of robots (random: any n; paper-*: the first n)")
     parser.add_argument("--seed", type=int, help="seed of the layout (random), the noise and the controllers")
     parser.add_argument("--max-time", type=float, help="simulated seconds before giving up (default 900)")
+    parser.add_argument("--controller", help="the robots' controller by name (controller.name; default paper)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
 def scenario_from_args(args: argparse.Namespace) -> scenarios.Scenario:
     return scenarios.load(
-        args.scenario, profile=args.profile, robots=args.robots, seed=args.seed, max_time=args.max_time
+        args.scenario,
+        profile=args.profile,
+        robots=args.robots,
+        seed=args.seed,
+        max_time=args.max_time,
+        controller=getattr(args, "controller", None),
     )
 
 

@@ -120,7 +120,7 @@ def ideal_profile() -> Profile:
             max_speed=math.inf,
             dispersal_duration=0.0,
             collision_avoidance=False,
-            integration="ab2",
+            integration="ab4",
         ),
         convergence=ConvergenceParams(speed=0.01, hold=1.0),
     )

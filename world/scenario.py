@@ -82,9 +82,13 @@ def load(
     robots: int | None = None,
     seed: int | None = None,
     max_time: float | None = None,
+    controller: str | None = None,
 ) -> Scenario:
-    """Load a built-in scenario by name, or a TOML file by path, applying command-line overrides."""
-    return from_dict(read(name_or_path), profile=profile, robots=robots, seed=seed, max_time=max_time)
+    """Load a built-in scenario by name, or a TOML file by path, applying command-line overrides (`controller`:
+    the controller's name, as `[controller] name`)."""
+    return from_dict(
+        read(name_or_path), profile=profile, robots=robots, seed=seed, max_time=max_time, controller=controller
+    )
 
 
 def read(name_or_path: str) -> dict[str, Any]:
@@ -117,6 +121,7 @@ def from_dict(
     robots: int | None = None,
     seed: int | None = None,
     max_time: float | None = None,
+    controller: str | None = None,
 ) -> Scenario:
     """Build a scenario from parsed TOML; every problem found is reported in one ScenarioError."""
     problems: list[str] = []
@@ -124,7 +129,7 @@ def from_dict(
     if unknown:
         problems.append(f"unknown key(s) {', '.join(unknown)}; known keys are {', '.join(sorted(_TOP_KEYS))}")
     top = _top_level(data, problems, profile=profile, seed=seed, max_time=max_time)
-    chosen = _profile(data, top["profile"], top["y0"], top["epsilon"], problems)
+    chosen = _profile(data, top["profile"], top["y0"], top["epsilon"], problems, controller)
     specs = _robots(data, robots, top["seed"], problems)
     if specs and top["initial_offset"] + top["epsilon"] == 0.0:
         problems.append("initial_offset + epsilon is 0: every y' starts at 0 and the flow never moves")
@@ -178,8 +183,11 @@ def _top_level(
     }
 
 
-def _profile(data: dict[str, Any], name: str, y0: float, epsilon: float, problems: list[str]) -> Profile:
-    """Profile `name` with the scenario's section overrides, the controller told the line and its sensors' noise."""
+def _profile(
+    data: dict[str, Any], name: str, y0: float, epsilon: float, problems: list[str], controller: str | None = None
+) -> Profile:
+    """Profile `name` with the scenario's section overrides, the controller told the line and its sensors' noise
+    (and, given `controller`, that controller's name)."""
     base = PROFILES[name]()
     sections = {}
     for section, (attr, cls) in _SECTIONS.items():
@@ -194,6 +202,7 @@ def _profile(data: dict[str, Any], name: str, y0: float, epsilon: float, problem
         "epsilon": epsilon,
         "fiducial_range_noise": sensors.range_noise,
         "fiducial_bearing_noise": sensors.bearing_noise,
+        **({"name": controller} if controller is not None else {}),
     }
     sections["controller"] = _replaced(sections["controller"], told, problems)
     world = sections["world"]

@@ -154,6 +154,7 @@ class Orchestra:
             ("--robots", a.robots),
             ("--seed", a.seed),
             ("--max-time", a.max_time),
+            ("--controller", a.controller),
             ("--stats", a.stats),
         ):
             if value is not None:

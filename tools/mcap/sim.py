@@ -6,8 +6,7 @@ import json
 import os
 from typing import Any
 
-from agents import wire
-from agents.controller import status
+from agents import controllers, wire
 from agents.wire import Keys, WireError, WorldState
 from tools.mcap.writer import SIM_CLOCK, Recorder, run_metadata
 from world.monitor import RunSummary
@@ -43,6 +42,7 @@ class SimRecording:
             },
         )
         self.recorder = Recorder(path, run, metadata, overwrite=True)
+        self._status = controllers.get(scenario.profile.controller.name).status
         self._detail = {
             "scenario": scenario.name,
             "profile": scenario.profile.name,
@@ -59,7 +59,7 @@ class SimRecording:
         self.recorder.write(self.keys.world_state, wire.encode(initial), self._last)
 
     def observe(self, observations, commands, memories, state) -> None:
-        keys, write = self.keys, self.recorder.write
+        keys, write, status = self.keys, self.recorder.write, self._status
         for robot_id in sorted(observations):
             obs = observations[robot_id]
             write(keys.obs(robot_id), wire.encode(obs), sim_time_ns(obs.t))
