@@ -31,7 +31,8 @@ def test_the_registry_holds_both_controllers_and_paper_is_the_default() -> None:
 def test_an_unknown_name_is_refused_naming_the_key() -> None:
     with pytest.raises(ValueError, match=r"controller\.name must be one of 'paper', 'exchange', got 'nope'"):
         controllers.get("nope")
-    assert ControllerParams(name="nope").validate() == ["controller.name must be 'paper' or 'exchange', got 'nope'"]
+    with pytest.raises(ValueError, match=r"^controller\.name must be 'paper' or 'exchange', got 'nope'$"):
+        ControllerParams(name="nope")  # the parameters validate themselves
     with pytest.raises(sc.ScenarioError, match=r"controller\.name must be 'paper' or 'exchange', got 'nope'"):
         sc.from_dict({**BASE, "controller": {"name": "nope"}})
     with pytest.raises(sc.ScenarioError, match=r"controller\.name must be str, got 3"):
@@ -62,22 +63,3 @@ def test_sim_takes_the_controller_by_name() -> None:
     refused = subprocess.run([*command, "--controller", "nope"], cwd=ROOT, capture_output=True, text=True)
     assert refused.returncode == 2
     assert "controller.name must be 'paper' or 'exchange', got 'nope'" in refused.stderr
-
-
-def test_the_comparison_table_on_a_known_case() -> None:
-    from tools import compare_controllers as cc
-
-    def run(name: str, seed: int, ok: bool, time: float | None, error: float) -> dict:
-        return {"controller": name, "n": 8, "seed": seed, "ok": ok, "time": time, "set_error": error,
-                "collisions": 0, "bound": 5.0}  # fmt: skip
-
-    results = [run("paper", 1, True, 90.0, 10.0), run("paper", 2, True, 30.0, 20.0), run("paper", 3, False, None, 5.0)]
-    results += [run("exchange", 1, True, 20.0, 0.1), run("exchange", 2, False, None, 1.0)]
-    paper, mine = cc.table(results)
-    assert (paper["success"], paper["runs"], paper["median_time"], paper["ratio"]) == (2, 3, 60.0, 1.0)
-    assert (mine["success"], mine["median_time"], mine["ratio"], mine["set_error"]) == (1, 20.0, 20.0 / 60.0, 0.55)
-    assert cc._seeds("3-5,9") == [3, 4, 5, 9]
-    assert cc._settings(["sensors.fiducial_range=8", "controller.name=\"exchange\""]) == {
-        "sensors": {"fiducial_range": 8}, "controller": {"name": "exchange"}}  # fmt: skip
-    with pytest.raises(ValueError, match=r"section\.key=value"):
-        cc._settings(["fiducial_range=8"])
