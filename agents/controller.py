@@ -22,8 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-import numpy as np
-
+from agents.draws import uniform
 from agents.params import ControllerParams
 from agents.wire import Command, Observation, Status
 
@@ -228,19 +227,24 @@ def _avoid_collisions(
 
 
 def _nearest_in_front(obs: Observation, half_angle: float) -> tuple[float, float]:
-    """The smallest laser reading within `half_angle` of the heading, and its angle (right is negative)."""
+    """The smallest laser reading within `half_angle` of the heading, and its angle (right is negative); the first
+    beam's (inf, angle) if none is in range."""
     scan = obs.laser
-    ranges = np.asarray(scan.ranges, dtype=float)
-    angles = scan.angle_min + scan.angle_increment * np.arange(ranges.size)
-    ranges = np.where(np.abs(angles) <= half_angle, ranges, math.inf)
-    index = int(np.argmin(ranges))
-    return float(ranges[index]), float(angles[index])
+    if not scan.ranges:
+        raise ValueError("a laser scan without beams")
+    start, step = scan.angle_min, scan.angle_increment
+    best, index = math.inf, 0
+    for i, value in enumerate(scan.ranges):
+        if value < best and abs(start + step * i) <= half_angle:
+            best, index = value, i
+    return best, start + step * index
 
 
 def _uniform(memory: Memory, low: float, high: float) -> tuple[float, Memory]:
-    """A reproducible draw from U(low, high): the stream is keyed by (seed, robot, draw count)."""
-    value = np.random.default_rng([memory.seed, memory.robot, memory.draws]).uniform(low, high)
-    return float(value), replace(memory, draws=memory.draws + 1)
+    """A reproducible draw from U(low, high): the stream is keyed by (seed, robot, draw count), as numpy's
+    `default_rng([seed, robot, draws]).uniform(low, high)` draws it (`agents.draws`)."""
+    value = uniform((memory.seed, memory.robot, memory.draws), low, high)
+    return value, replace(memory, draws=memory.draws + 1)
 
 
 def _to_body(vx: float, vy: float, heading: float) -> tuple[float, float]:
