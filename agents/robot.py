@@ -7,8 +7,12 @@ token, and declares its own token. It prints `robot <id> ready ...` on stderr on
 
 Each observation runs `controller.step` exactly once, in arrival order, starting from
 `controller.initial_memory(id, seed)`; the command goes to the world and `controller.status(...)` to the robot's
-status key. The zenoh callbacks only push into a queue; the main thread pops from it with a timeout, so it
-notices a signal or a vanished world. It ends with 0 when the world announces "finished" or on SIGINT/SIGTERM,
+status key. That happens on zenoh's own receiving thread (a callback with `indirect=False`, the command on an
+express publisher): handing the observation to another thread would add two wake-ups to every round trip, which
+were most of its time. The other callbacks only push into a queue; the main thread pops from it with a timeout,
+so it notices a signal, the end of the run or a vanished world.
+
+It ends with 0 when the world announces "finished" or on SIGINT/SIGTERM,
 and with 1 when the claim fails or the world's token has been gone for longer than WORLD_GRACE seconds.
 Observations that do not decode (or are for another robot) are counted and logged, never a crash.
 """
@@ -88,7 +92,10 @@ class RobotProcess:
         self.memory = controller.initial_memory(granted.robot, granted.seed)
         self.stop = stop
         self.log_stream = log
-        self.inbox: queue.Queue[tuple[str, bytes | None]] = queue.Queue()
+        self.inbox: queue.Queue[str] = queue.Queue()
+        self._step_lock = threading.Lock()  # one observation at a time; none once closing
+        self._cmd_pub: zenoh.Publisher | None = None
+        self._status_pub: zenoh.Publisher | None = None
         self.steps = 0
         self.bad = 0
         self._last_log = -math.inf
@@ -100,11 +107,18 @@ class RobotProcess:
         self.log_stream.write(f"robot {self.robot}: {text}\n")
         self.log_stream.flush()
 
-    # zenoh callbacks: only queue things up
+    # zenoh callbacks: the observation is answered where it arrives; the rest only queue things up
 
     def _on_obs(self, sample: zenoh.Sample) -> None:
-        if not self._closing:
-            self.inbox.put(("obs", sample.payload.to_bytes()))
+        with self._step_lock:
+            if self._closing:
+                return
+            out = self._handle(sample.payload.to_bytes())
+            if out is None:
+                return
+            self._cmd_pub.put(out[0], timestamp=self.session.new_timestamp())
+            self._status_pub.put(out[1], timestamp=self.session.new_timestamp())
+            self.steps += 1
 
     def _on_event(self, sample: zenoh.Sample) -> None:
         if self._closing:
@@ -114,7 +128,7 @@ class RobotProcess:
         except WireError:
             return  # not ours to judge; the world's events are the world's
         if event.kind == "finished":
-            self.inbox.put(("finished", None))
+            self.inbox.put("finished")
 
     def _on_world(self, sample: zenoh.Sample) -> None:
         with self._world_lock:
@@ -155,11 +169,11 @@ class RobotProcess:
     def run(self) -> int:
         keys, session = self.keys, self.session
         block = zenoh.CongestionControl.BLOCK
-        cmd_pub = session.declare_publisher(keys.cmd(self.robot), congestion_control=block)
-        status_pub = session.declare_publisher(keys.status(self.robot), congestion_control=block)
+        self._cmd_pub = session.declare_publisher(keys.cmd(self.robot), congestion_control=block, express=True)
+        self._status_pub = session.declare_publisher(keys.status(self.robot), congestion_control=block)
         declared = [
-            session.declare_subscriber(keys.obs(self.robot), zenoh.handlers.Callback(self._on_obs)),
-            session.declare_subscriber(keys.world_events, zenoh.handlers.Callback(self._on_event)),
+            session.declare_subscriber(keys.obs(self.robot), zenoh.handlers.Callback(self._on_obs, indirect=False)),
+            session.declare_subscriber(keys.world_events, zenoh.handlers.Callback(self._on_event, indirect=False)),
             session.liveliness().declare_subscriber(
                 keys.alive_world, zenoh.handlers.Callback(self._on_world), history=True
             ),
@@ -173,36 +187,31 @@ class RobotProcess:
         try:
             while True:
                 try:
-                    kind, payload = self.inbox.get(timeout=POLL)
+                    kind = self.inbox.get(timeout=POLL)
                 except queue.Empty:
-                    kind, payload = "idle", None
+                    kind = "idle"
                 if kind == "stop" or self.stop.is_set():
                     self.log(f"stopped after {self.steps} observations")
                     return 0
                 if kind == "finished":
                     self.log(f"run {keys.run} finished; {self.steps} observations")
                     return 0
-                if kind == "obs":
-                    out = self._handle(payload)
-                    if out is not None:
-                        cmd_pub.put(out[0], timestamp=session.new_timestamp())
-                        status_pub.put(out[1], timestamp=session.new_timestamp())
-                        self.steps += 1
                 gone = self._world_gone_for()
                 if gone > WORLD_GRACE:
                     self.log(f"the world of run {keys.run} is gone (no token for {gone:.1f} s); giving up")
                     return 1
         finally:
-            self._closing = True
+            with self._step_lock:  # an observation being answered now is the last
+                self._closing = True
             token.undeclare()
             for entity in declared:
                 entity.undeclare()
-            cmd_pub.undeclare()
-            status_pub.undeclare()
-            self.inbox.put(("stop", None))
+            self._cmd_pub.undeclare()
+            self._status_pub.undeclare()
+            self.inbox.put("stop")
             self.stop.set()  # ends the waker
             waker.join(timeout=5)
 
     def _wake_on_stop(self) -> None:
         self.stop.wait()
-        self.inbox.put(("stop", None))
+        self.inbox.put("stop")

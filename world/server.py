@@ -6,7 +6,9 @@ One `WorldServer` owns a `World` and a zenoh session. It declares, under the run
 * the queryable `world_claim`: a `ClaimRequest` gets a `ClaimReply` (an id, the run's seed and the controller
   parameters), or an error reply naming the problem (an id the scenario does not have, no free id);
 * a liveliness subscriber on `alive_robots` (with history): robots come and go;
-* a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad).
+* a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad) on
+  zenoh's receiving thread itself (`indirect=False`), which wakes the tick thread once, when the last command of
+  a lockstep tick is in. The observations go out on express publishers (sent at once, not batched).
 
 It waits until every robot of the scenario is alive, publishes the event "started", then ticks: publish every
 active robot's observation, collect the commands by the run's clock (`world.clocks`: lockstep or realtime), step
@@ -297,7 +299,9 @@ class WorldServer:
         block = zenoh.CongestionControl.BLOCK
         self._events = session.declare_publisher(keys.world_events, congestion_control=block)
         self._state_pub = session.declare_publisher(keys.world_state, congestion_control=block)
-        self._obs_pub = {rid: session.declare_publisher(keys.obs(rid), congestion_control=block) for rid in self.ids}
+        self._obs_pub = {
+            rid: session.declare_publisher(keys.obs(rid), congestion_control=block, express=True) for rid in self.ids
+        }
         notifier = threading.Thread(target=self._notify_on_stop, name="fallin-world-stop", daemon=True)
         notifier.start()
         undeclare.callback(notifier.join, timeout=5)
@@ -306,7 +310,7 @@ class WorldServer:
             undeclare.callback(publisher.undeclare)
         declared = [
             session.liveliness().declare_token(keys.alive_world),
-            session.declare_subscriber(keys.cmd_any, zenoh.handlers.Callback(self._on_cmd)),
+            session.declare_subscriber(keys.cmd_any, zenoh.handlers.Callback(self._on_cmd, indirect=False)),
             session.declare_queryable(keys.world_claim, zenoh.handlers.Callback(self._on_claim)),
             session.liveliness().declare_subscriber(
                 keys.alive_robots, zenoh.handlers.Callback(self._on_alive), history=True

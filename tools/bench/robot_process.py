@@ -1,0 +1,249 @@
+"""What one robot process of a lockstep swarm costs: resident memory, CPU and context switches per observation.
+
+    python -m tools.bench.robot_process [--robots 4] [--ticks 300] [--json]
+
+It runs `fallin run --clock lockstep` (random scenario, lifelike), reads every robot's and the world's
+/proc/PID/status and /proc/PID/stat while the run goes, and prints per process kind: resident memory (VmRSS, and
+the anonymous part that is not shared with the other robots), threads, CPU time and context switches per
+observation (voluntary: the process waited for something; involuntary: the scheduler took its CPU away). The
+baseline, measured in the same run: a bare process that imports numpy and zenoh and opens a zenoh session on the
+run's router. These counts hardly change with the machine's load, unlike latencies.
+
+Exit status: 0 measured, 1 the run failed, 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+SAMPLE_EVERY = 0.1
+RUN_TIMEOUT = 600.0
+_PIDS = re.compile(r"on (tcp/[0-9.:]+): router pid \d+, world pid (\d+), robot pids (.*)$")
+_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+_BARE = (
+    "import sys, numpy, zenoh\n"
+    "c = zenoh.Config(); c.insert_json5('mode', '\"client\"'); c.insert_json5('scouting/multicast/enabled', 'false')\n"
+    "c.insert_json5('connect/endpoints', '[\"%s\"]' % sys.argv[1])\n"
+    "with zenoh.open(c):\n"
+    "    print(open('/proc/self/status').read(), flush=True)\n"
+)
+
+
+@dataclass
+class ProcSample:
+    """One reading of a process's /proc files."""
+
+    rss_kb: int
+    anon_kb: int
+    threads: int
+    cpu_s: float
+    voluntary: int
+    involuntary: int
+
+
+def parse_status(text: str) -> dict[str, int]:
+    """The integer fields of /proc/PID/status that matter here (kB for the memory ones)."""
+    fields = {}
+    for line in text.splitlines():
+        name, _, value = line.partition(":")
+        if name in ("VmRSS", "RssAnon", "Threads", "voluntary_ctxt_switches", "nonvoluntary_ctxt_switches"):
+            fields[name] = int(value.split()[0])
+    return fields
+
+
+def read_proc(pid: int) -> ProcSample | None:
+    """The process's memory, threads, CPU time and context switches (of all its threads) now; None once gone."""
+    voluntary = involuntary = 0
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as stream:
+            status = parse_status(stream.read())
+        with open(f"/proc/{pid}/stat", encoding="ascii") as stream:
+            stat = stream.read().rsplit(")", 1)[1].split()
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/status", encoding="ascii") as stream:
+                counts = parse_status(stream.read())
+            voluntary += counts.get("voluntary_ctxt_switches", 0)
+            involuntary += counts.get("nonvoluntary_ctxt_switches", 0)
+    except (OSError, IndexError):
+        return None
+    cpu = (int(stat[11]) + int(stat[12])) / _CLK_TCK  # utime + stime (fields 14, 15), all threads
+    return ProcSample(
+        rss_kb=status.get("VmRSS", 0),
+        anon_kb=status.get("RssAnon", 0),
+        threads=status.get("Threads", 0),
+        cpu_s=cpu,
+        voluntary=voluntary,
+        involuntary=involuntary,
+    )
+
+
+class Watcher:
+    """Samples a set of pids until stopped; keeps each one's first reading after `mark()`, its last one with all
+    its threads (a process that winds down has fewer: its counts no longer belong to the loop), and its peak."""
+
+    def __init__(self) -> None:
+        self.pids: dict[int, str] = {}
+        self.first: dict[int, ProcSample] = {}
+        self.last: dict[int, ProcSample] = {}
+        self.peak: dict[int, ProcSample] = {}
+        self._marked = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="bench-watcher", daemon=True)
+
+    def watch(self, pids: dict[int, str]) -> None:
+        self.pids = dict(pids)
+        self._thread.start()
+
+    def mark(self) -> None:
+        """The loop has started: counts from here on."""
+        self._marked.set()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _loop(self) -> None:
+        while not self._stop.wait(SAMPLE_EVERY):
+            for pid in self.pids:
+                sample = read_proc(pid)
+                if sample is None:
+                    continue
+                peak = self.peak.get(pid)
+                if peak is None or sample.threads >= peak.threads:
+                    if self._marked.is_set():
+                        self.first.setdefault(pid, sample)
+                        self.last[pid] = sample
+                    self.peak[pid] = sample if peak is None or sample.rss_kb > peak.rss_kb else peak
+                    self.peak[pid].threads = max(sample.threads, self.peak[pid].threads)
+
+
+def bare_session(endpoint: str) -> ProcSample:
+    """The floor: a process with numpy and a zenoh session open on `endpoint`, and nothing else."""
+    out = subprocess.run([sys.executable, "-c", _BARE, endpoint], capture_output=True, text=True, timeout=60)
+    status = parse_status(out.stdout)
+    return ProcSample(status.get("VmRSS", 0), status.get("RssAnon", 0), status.get("Threads", 0), 0.0, 0, 0)
+
+
+def _median(values: Sequence[float]) -> float:
+    ordered = sorted(values)
+    return ordered[len(ordered) // 2] if ordered else 0.0
+
+
+def measure(robots: int, ticks: int, seed: int) -> dict | None:
+    """Run the swarm and return its per-kind rows, or None if it failed."""
+    argv = [sys.executable, "-m", "tools.cli", "run", "--scenario", "random", "--robots", str(robots)]
+    argv += ["--seed", str(seed), "--max-time", repr(ticks * 0.1), "--clock", "lockstep", "--json"]
+    argv += ["--start-timeout", "300"]
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watcher, bare, kinds = Watcher(), None, {}
+    assert proc.stderr is not None and proc.stdout is not None
+    out: list[str] = []
+    reader = threading.Thread(target=lambda: out.extend(proc.stdout), daemon=True)
+    reader.start()
+    for line in proc.stderr:
+        if (found := _PIDS.search(line)) and not watcher.pids:
+            endpoint, world = found.group(1), int(found.group(2))
+            kinds = {int(pid): "robot" for pid in re.findall(r"\d+:(\d+)", found.group(3))}
+            kinds[world] = "world"
+            watcher.watch(kinds)
+            bare = bare_session(endpoint)
+        elif " started: robots " in line:
+            watcher.mark()
+    proc.wait(timeout=RUN_TIMEOUT)
+    reader.join()
+    watcher.stop()
+    summary = next((json.loads(line) for line in reversed(out) if line.startswith("{")), None)
+    if summary is None or bare is None:
+        return None
+    done = max(summary["ticks"], 1)
+    rows = []
+    for kind in ("robot", "world"):
+        pids = [pid for pid, k in kinds.items() if k == kind and pid in watcher.last]
+        first, last = watcher.first, watcher.last
+        rows.append(
+            {
+                "process": kind,
+                "count": len(pids),
+                "rss_mb": _median([watcher.peak[pid].rss_kb / 1024 for pid in pids]),
+                "anon_mb": _median([last[pid].anon_kb / 1024 for pid in pids]),
+                "threads": _median([last[pid].threads for pid in pids]),
+                "cpu_us_per_tick": _median([(last[pid].cpu_s - first[pid].cpu_s) / done * 1e6 for pid in pids]),
+                "voluntary_per_tick": _median([(last[pid].voluntary - first[pid].voluntary) / done for pid in pids]),
+                "involuntary_per_tick": _median(
+                    [(last[pid].involuntary - first[pid].involuntary) / done for pid in pids]
+                ),
+            }
+        )
+    return {"robots": robots, "ticks": summary["ticks"], "bare": asdict(bare), "rows": rows}
+
+
+def format_table(result: dict) -> str:
+    bare = result["bare"]
+    headers = ("process", "count", "RSS MB", "vs bare", "anon MB", "threads", "CPU us/tick", "vol cs/tick", "invol")
+    body = [("bare numpy+zenoh", "1", f"{bare['rss_kb'] / 1024:.1f}", "1.00x", f"{bare['anon_kb'] / 1024:.1f}")]
+    body[0] += (str(bare["threads"]), "-", "-", "-")
+    for row in result["rows"]:
+        body.append(
+            (
+                row["process"],
+                str(row["count"]),
+                f"{row['rss_mb']:.1f}",
+                f"{row['rss_mb'] / (bare['rss_kb'] / 1024):.2f}x" if bare["rss_kb"] else "-",
+                f"{row['anon_mb']:.1f}",
+                f"{row['threads']:.0f}",
+                f"{row['cpu_us_per_tick']:.0f}",
+                f"{row['voluntary_per_tick']:.2f}",
+                f"{row['involuntary_per_tick']:.2f}",
+            )
+        )
+    widths = [max(len(cell) for cell in column) for column in zip(headers, *body, strict=True)]
+    lines = [
+        "  ".join(cell.rjust(width) for cell, width in zip(line, widths, strict=True)) for line in [headers, *body]
+    ]
+    lines.insert(1, "  ".join("-" * width for width in widths))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m tools.bench.robot_process",
+        description=(__doc__ or "").strip(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--robots", type=int, default=4, help="robot processes (default 4)")
+    parser.add_argument("--ticks", type=int, default=300, help="ticks of the run (default 300)")
+    parser.add_argument("--seed", type=int, default=2, help="seed of the random scenario (default 2)")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    args = parser.parse_args(argv)
+    if args.robots < 1 or args.ticks < 1:
+        print("bench: --robots and --ticks must be >= 1", file=sys.stderr)
+        return 2
+    started = time.monotonic()
+    result = measure(args.robots, args.ticks, args.seed)
+    if result is None:
+        print("bench: the run failed", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(
+        f"{args.robots} robot processes, lockstep, lifelike random scenario, {result['ticks']} ticks "
+        f"({time.monotonic() - started:.0f} s); per process kind, the median over its processes"
+    )
+    print(format_table(result))
+    print("RSS: peak VmRSS (shared library pages included); anon: RssAnon, the process's own memory")
+    print("per tick: CPU time (utime + stime) and context switches from the loop's start to its end, / ticks")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
