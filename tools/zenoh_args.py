@@ -18,6 +18,9 @@ Resolution, key by key: flag > environment > config file > built-in default. The
   fallin would discover and join each other's swarms, it floods the LAN, and tests would leave loopback. fallin
   always names its router explicitly, so scouting buys nothing. Gossip scouting is left at zenoh's default: it
   only runs over links a session already has (here, to the router), so it stays wherever the router is.
+* shared memory: OFF unless the config file sets `transport/shared_memory/enabled`. Zenoh's default puts every
+  payload over 3 KB (a lifelike observation of a crowded scene) into a 16 MB pool that each receiving process
+  maps: that was 16 MB of every robot's resident memory, to save copying a few KB, which takes a microsecond.
 
 `stop_on_signals()` is the one way a fallin process should wait for SIGINT/SIGTERM (see its docstring for why a
 plain `signal.signal(..., lambda *_: event.set())` + `event.wait()` is not enough once zenoh is loaded).
@@ -212,6 +215,8 @@ def config_from_settings(
 
     if _get(config, "scouting/multicast/enabled") is None:  # unset by the file: off (see the module docstring)
         _insert(config, "scouting/multicast/enabled", False, "scouting/multicast/enabled")
+    if not file_sets("transport/shared_memory/enabled"):  # off too (see the module docstring)
+        _insert(config, "transport/shared_memory/enabled", False, "transport/shared_memory/enabled")
     return config
 
 

@@ -1,0 +1,50 @@
+"""Many robot processes on one machine: `fallin run` of a lifelike lockstep swarm completes with every command on
+time, ends on `fallin sim`'s floats, and each robot process stays leaner than a bare zenoh session with numpy.
+
+24 processes in the default suite; 100 (the scale of issue 9) marked slow: `pytest -m slow tests/test_swarm.py`.
+The command timeout is the default one (2 s), so a late command or a missed tick is a real failure of the loop.
+"""
+
+from __future__ import annotations
+
+import pytest
+from test_distributed import final_positions, processes, robot_pids  # noqa: F401 - processes: a fixture
+
+from tools.bench.robot_process import Watcher, bare_session
+from tools.sim import simulate
+from world import scenario as scenarios
+
+SEED = 2
+
+
+@pytest.mark.parametrize(
+    ("n", "ticks"), [(24, 30), pytest.param(100, 50, marks=pytest.mark.slow)], ids=lambda value: str(value)
+)
+def test_a_swarm_of_robot_processes_keeps_lockstep(processes, n, ticks):  # noqa: F811
+    max_time = ticks * scenarios.load("random", robots=n, seed=SEED).profile.world.tick
+    scenario = scenarios.load("random", profile="lifelike", robots=n, seed=SEED, max_time=max_time)
+    expected = simulate(scenario).to_dict()
+    argv = ["run", "--scenario", "random", "--profile", "lifelike", "--robots", str(n), "--seed", str(SEED)]
+    argv += ["--max-time", repr(max_time), "--clock", "lockstep", "--start-timeout", "300", "--json"]
+    run = processes.start(*argv)
+    listed = run.expect(r"fallin run: run \S+ on (\S+): router pid", anywhere=True, timeout=60)
+    pids, _ = robot_pids(run, n)
+    watcher = Watcher()  # each robot's peak resident memory, read from /proc while it runs
+    watcher.watch({pid: "robot" for pid in pids.values()})
+    bare = bare_session(listed.group(1)).rss_kb
+    try:
+        assert run.finish(timeout=600) in (0, 1), run.err[-20:]
+    finally:
+        watcher.stop()
+    resident = {pid: sample.rss_kb for pid, sample in watcher.peak.items()}
+    report = run.summary()
+    assert report["ticks"] == expected["ticks"] == ticks
+    assert report["late_commands"] == {} and report["missed_ticks"] == {} and report["rejected"] == {}
+    assert report["timing"]["obs_to_cmd"]["count"] == n * ticks  # every robot answered every tick
+    assert final_positions(report) == final_positions(expected)
+    assert resident and bare > 0
+    assert max(resident.values()) < bare, f"robot VmRSS {sorted(resident.values())} kB, bare session {bare} kB"
+    print(
+        f"{n} robot processes: {report['timing']['ticks_per_second']:.1f} ticks/s, robot RSS max "
+        f"{max(resident.values()) / 1024:.1f} MB (bare numpy+zenoh session {bare / 1024:.1f} MB)"
+    )
