@@ -45,6 +45,7 @@ ROBOT_GRACE = 10.0
 """Seconds the robots get to leave after the world ended (they leave on its "finished" event) before SIGINT."""
 STOP_GRACE = 5.0
 """Seconds a process gets after SIGINT before SIGKILL."""
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -264,9 +265,12 @@ class Orchestra:
 
 def _child_environment() -> dict[str, str]:
     """Ours, minus the zenoh settings of the environment: a run is self-contained on 127.0.0.1 (a FALLIN_LISTEN
-    meant for one process would have them all listen on one port, a FALLIN_MODE=peer would bypass the router)."""
+    meant for one process would have them all listen on one port, a FALLIN_MODE=peer would bypass the router).
+    One BLAS thread unless the environment says otherwise: the run's processes already outnumber the cores, and
+    the world's small matrices gain nothing from more."""
     settings = {ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG}
-    return {**{k: v for k, v in os.environ.items() if k not in settings}, "PYTHONUNBUFFERED": "1"}
+    env = {**dict.fromkeys(BLAS_THREADS, "1"), **{k: v for k, v in os.environ.items() if k not in settings}}
+    return {**env, "PYTHONUNBUFFERED": "1"}
 
 
 def _pump(stream, lines: queue.Queue) -> None:
