@@ -7,10 +7,10 @@ token, and declares its own token. It prints `robot <id> ready ...` on stderr on
 
 Each observation runs `controller.step` exactly once, in arrival order, starting from
 `controller.initial_memory(id, seed)`; the command goes to the world and `controller.status(...)` to the robot's
-status key. That happens on zenoh's own receiving thread (a callback with `indirect=False`, the command on an
-express publisher): handing the observation to another thread would add two wake-ups to every round trip, which
-were most of its time. The other callbacks only push into a queue; the main thread pops from it with a timeout,
-so it notices a signal, the end of the run or a vanished world.
+status key. That happens on zenoh's own receiving thread (a callback with `indirect=False`): handing the
+observation to a Python thread and on to the main thread added two thread wake-ups to every round trip. The
+other callbacks only push into a queue; the main thread pops from it with a timeout, so it notices a signal,
+the end of the run or a vanished world.
 
 It ends with 0 when the world announces "finished" or on SIGINT/SIGTERM,
 and with 1 when the claim fails or the world's token has been gone for longer than WORLD_GRACE seconds.
@@ -169,7 +169,7 @@ class RobotProcess:
     def run(self) -> int:
         keys, session = self.keys, self.session
         block = zenoh.CongestionControl.BLOCK
-        self._cmd_pub = session.declare_publisher(keys.cmd(self.robot), congestion_control=block, express=True)
+        self._cmd_pub = session.declare_publisher(keys.cmd(self.robot), congestion_control=block)
         self._status_pub = session.declare_publisher(keys.status(self.robot), congestion_control=block)
         declared = [
             session.declare_subscriber(keys.obs(self.robot), zenoh.handlers.Callback(self._on_obs, indirect=False)),

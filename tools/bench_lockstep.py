@@ -84,8 +84,8 @@ def _failed(what: str, status: int, err: str) -> None:
 
 
 def _pingpong(sizes: Sequence[int], count: int, stop: threading.Event) -> dict[int, dict[str, float]]:
-    """size -> {median_us, p99_us} of a raw zenoh ping-pong (express on, as the world and robots publish)."""
-    argv = ["tools.bench_pingpong", "--count", str(count), "--warmup", "200", "--express", "on"]
+    """size -> {median_us, p99_us} of a raw zenoh ping-pong (express off, as the world and robots publish)."""
+    argv = ["tools.bench_pingpong", "--count", str(count), "--warmup", "200", "--express", "off"]
     status, out, err = _child([*argv, "--sizes", ",".join(map(str, sizes))], stop)
     rows = {}
     if status != 0 and not stop.is_set():
@@ -208,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print(format_table(rows, pings))
     print("obs->cmd: measured in the world, put of a robot's observation to arrival of its command (all robots, ticks)")
-    print("ping-pong: tools.bench_pingpong, express on, payload = one observation; ping -> router -> pong -> back")
+    print("ping-pong: tools.bench_pingpong, express off, payload = one observation; ping -> router -> pong -> back")
     if not all(row["same_ticks"] for row in rows):
         print("* the in-process run converged at another tick (it should not: lockstep is deterministic)")
     if any(row["late"] for row in rows):

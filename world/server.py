@@ -8,7 +8,8 @@ One `WorldServer` owns a `World` and a zenoh session. It declares, under the run
 * a liveliness subscriber on `alive_robots` (with history): robots come and go;
 * a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad) on
   zenoh's receiving thread itself (`indirect=False`), which wakes the tick thread once, when the last command of
-  a lockstep tick is in. The observations go out on express publishers (sent at once, not batched).
+  a lockstep tick is in. The publishers are not `express`: an express put writes to the socket on the calling
+  thread (~80 us each here), a plain one queues for zenoh's sender thread, which batches a tick's observations.
 
 It waits until every robot of the scenario is alive, publishes the event "started", then ticks: publish every
 active robot's observation, collect the commands by the run's clock (`world.clocks`: lockstep or realtime), step
@@ -299,9 +300,7 @@ class WorldServer:
         block = zenoh.CongestionControl.BLOCK
         self._events = session.declare_publisher(keys.world_events, congestion_control=block)
         self._state_pub = session.declare_publisher(keys.world_state, congestion_control=block)
-        self._obs_pub = {
-            rid: session.declare_publisher(keys.obs(rid), congestion_control=block, express=True) for rid in self.ids
-        }
+        self._obs_pub = {rid: session.declare_publisher(keys.obs(rid), congestion_control=block) for rid in self.ids}
         notifier = threading.Thread(target=self._notify_on_stop, name="fallin-world-stop", daemon=True)
         notifier.start()
         undeclare.callback(notifier.join, timeout=5)

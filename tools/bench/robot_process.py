@@ -2,12 +2,12 @@
 
     python -m tools.bench.robot_process [--robots 4] [--ticks 300] [--json]
 
-It runs `fallin run --clock lockstep` (random scenario, lifelike), reads every robot's and the world's
-/proc/PID/status and /proc/PID/stat while the run goes, and prints per process kind: resident memory (VmRSS, and
-the anonymous part that is not shared with the other robots), threads, CPU time and context switches per
-observation (voluntary: the process waited for something; involuntary: the scheduler took its CPU away). The
-baseline, measured in the same run: a bare process that imports numpy and zenoh and opens a zenoh session on the
-run's router. These counts hardly change with the machine's load, unlike latencies.
+It runs `fallin run --clock lockstep` (random scenario, lifelike), reads the /proc/PID/status and /proc/PID/stat
+of every robot, the world and the router while the run goes, and prints per process kind: resident memory
+(VmRSS, and its anonymous part, not shared with other processes), threads, CPU time and context switches per
+tick (voluntary: the process waited for something; involuntary: the scheduler took its CPU away). The baseline,
+measured in the same run: a bare process that imports numpy and zenoh and opens a zenoh session on the run's
+router. These counts hardly change with the machine's load, unlike latencies.
 
 Exit status: 0 measured, 1 the run failed, 2 bad arguments.
 """
@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass
 
 SAMPLE_EVERY = 0.1
 RUN_TIMEOUT = 600.0
-_PIDS = re.compile(r"on (tcp/[0-9.:]+): router pid \d+, world pid (\d+), robot pids (.*)$")
+_PIDS = re.compile(r"on (tcp/[0-9.:]+): router pid (\d+), world pid (\d+), robot pids (.*)$")
 _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 _BARE = (
     "import sys, numpy, zenoh\n"
@@ -151,9 +151,9 @@ def measure(robots: int, ticks: int, seed: int) -> dict | None:
     reader.start()
     for line in proc.stderr:
         if (found := _PIDS.search(line)) and not watcher.pids:
-            endpoint, world = found.group(1), int(found.group(2))
-            kinds = {int(pid): "robot" for pid in re.findall(r"\d+:(\d+)", found.group(3))}
-            kinds[world] = "world"
+            endpoint, router, world = found.group(1), int(found.group(2)), int(found.group(3))
+            kinds = {int(pid): "robot" for pid in re.findall(r"\d+:(\d+)", found.group(4))}
+            kinds.update({world: "world", router: "router"})
             watcher.watch(kinds)
             bare = bare_session(endpoint)
         elif " started: robots " in line:
@@ -166,7 +166,7 @@ def measure(robots: int, ticks: int, seed: int) -> dict | None:
         return None
     done = max(summary["ticks"], 1)
     rows = []
-    for kind in ("robot", "world"):
+    for kind in ("robot", "world", "router"):
         pids = [pid for pid, k in kinds.items() if k == kind and pid in watcher.last]
         first, last = watcher.first, watcher.last
         rows.append(
