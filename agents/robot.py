@@ -92,7 +92,7 @@ class RobotProcess:
         self.memory = controller.initial_memory(granted.robot, granted.seed)
         self.stop = stop
         self.log_stream = log
-        self.inbox: queue.Queue[str] = queue.Queue()
+        self.inbox: queue.Queue[tuple[str, bytes | None]] = queue.Queue()
         self._step_lock = threading.Lock()  # one observation at a time; none once closing
         self._cmd_pub: zenoh.Publisher | None = None
         self._status_pub: zenoh.Publisher | None = None
@@ -128,7 +128,7 @@ class RobotProcess:
         except WireError:
             return  # not ours to judge; the world's events are the world's
         if event.kind == "finished":
-            self.inbox.put("finished")
+            self.inbox.put(("finished", None))
 
     def _on_world(self, sample: zenoh.Sample) -> None:
         with self._world_lock:
@@ -187,7 +187,7 @@ class RobotProcess:
         try:
             while True:
                 try:
-                    kind = self.inbox.get(timeout=POLL)
+                    kind, _ = self.inbox.get(timeout=POLL)
                 except queue.Empty:
                     kind = "idle"
                 if kind == "stop" or self.stop.is_set():
@@ -208,10 +208,10 @@ class RobotProcess:
                 entity.undeclare()
             self._cmd_pub.undeclare()
             self._status_pub.undeclare()
-            self.inbox.put("stop")
+            self.inbox.put(("stop", None))
             self.stop.set()  # ends the waker
             waker.join(timeout=5)
 
     def _wake_on_stop(self) -> None:
         self.stop.wait()
-        self.inbox.put("stop")
+        self.inbox.put(("stop", None))
