@@ -25,6 +25,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
+from world import scenario as scenarios
+
 SAMPLE_EVERY = 0.1
 RUN_TIMEOUT = 600.0
 _PIDS = re.compile(r"on (tcp/[0-9.:]+): router pid (\d+), world pid (\d+), robot pids (.*)$")
@@ -87,8 +89,9 @@ def read_proc(pid: int) -> ProcSample | None:
 
 
 class Watcher:
-    """Samples a set of pids until stopped; keeps each one's first reading after `mark()`, its last one with all
-    its threads (a process that winds down has fewer: its counts no longer belong to the loop), and its peak."""
+    """Samples a set of pids until stopped; keeps each one's first reading after `mark()`, its last one with as
+    many threads (a process that winds down has fewer: its counts no longer belong to the loop), and its reading
+    of most resident memory."""
 
     def __init__(self) -> None:
         self.pids: dict[int, str] = {}
@@ -117,13 +120,13 @@ class Watcher:
                 sample = read_proc(pid)
                 if sample is None:
                     continue
-                peak = self.peak.get(pid)
-                if peak is None or sample.threads >= peak.threads:
-                    if self._marked.is_set():
-                        self.first.setdefault(pid, sample)
+                if self._marked.is_set():
+                    first = self.first.setdefault(pid, sample)
+                    if sample.threads >= first.threads:
                         self.last[pid] = sample
-                    self.peak[pid] = sample if peak is None or sample.rss_kb > peak.rss_kb else peak
-                    self.peak[pid].threads = max(sample.threads, self.peak[pid].threads)
+                peak = self.peak.get(pid)
+                if peak is None or sample.rss_kb > peak.rss_kb:
+                    self.peak[pid] = sample
 
 
 def bare_session(endpoint: str) -> ProcSample:
@@ -140,8 +143,10 @@ def _median(values: Sequence[float]) -> float:
 
 def measure(robots: int, ticks: int, seed: int) -> dict | None:
     """Run the swarm and return its per-kind rows, or None if it failed."""
-    argv = [sys.executable, "-m", "tools.cli", "run", "--scenario", "random", "--robots", str(robots)]
-    argv += ["--seed", str(seed), "--max-time", repr(ticks * 0.1), "--clock", "lockstep", "--json"]
+    argv = [sys.executable, "-m", "tools.cli", "run", "--scenario", "random", "--profile", "lifelike"]
+    argv += ["--robots", str(robots)]
+    tick = scenarios.load("random", profile="lifelike", robots=robots, seed=seed).profile.world.tick
+    argv += ["--seed", str(seed), "--max-time", repr(ticks * tick), "--clock", "lockstep", "--json"]
     argv += ["--start-timeout", "300"]
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     watcher, bare, kinds = Watcher(), None, {}
