@@ -8,7 +8,7 @@ The command timeout is the default one (2 s), so a late command or a missed tick
 from __future__ import annotations
 
 import pytest
-from test_distributed import final_positions, processes, robot_pids  # noqa: F401 - processes: a fixture
+from test_distributed import final_positions, processes  # noqa: F401 - processes: a fixture
 
 from tools.bench.robot_process import Watcher, bare_session
 from tools.sim import simulate
@@ -27,10 +27,12 @@ def test_a_swarm_of_robot_processes_keeps_lockstep(processes, n, ticks):  # noqa
     argv = ["run", "--scenario", "random", "--profile", "lifelike", "--robots", str(n), "--seed", str(SEED)]
     argv += ["--max-time", repr(max_time), "--clock", "lockstep", "--start-timeout", "300", "--json"]
     run = processes.start(*argv)
-    listed = run.expect(r"fallin run: run \S+ on (\S+): router pid", anywhere=True, timeout=60)
-    pids, _ = robot_pids(run, n)
+    # Not the ready lines after this one: with 100 processes to start, the first robots are ready before it.
+    listed = run.expect(r"fallin run: run \S+ on (\S+): router pid \d+, world pid \d+, robot pids (.*)$", timeout=60)
+    pids = [int(item.split(":")[1]) for item in listed.group(2).split(", ")]
+    assert len(set(pids)) == n
     watcher = Watcher()  # each robot's peak resident memory, read from /proc while it runs
-    watcher.watch({pid: "robot" for pid in pids.values()})
+    watcher.watch(dict.fromkeys(pids, "robot"))
     bare = bare_session(listed.group(1)).rss_kb
     try:
         assert run.finish(timeout=600) in (0, 1), run.err[-20:]
@@ -42,7 +44,7 @@ def test_a_swarm_of_robot_processes_keeps_lockstep(processes, n, ticks):  # noqa
     assert report["late_commands"] == {} and report["missed_ticks"] == {} and report["rejected"] == {}
     assert report["timing"]["obs_to_cmd"]["count"] == n * ticks  # every robot answered every tick
     assert final_positions(report) == final_positions(expected)
-    assert resident and bare > 0
+    assert len(resident) == n and bare > 0
     assert max(resident.values()) < bare, f"robot VmRSS {sorted(resident.values())} kB, bare session {bare} kB"
     print(
         f"{n} robot processes: {report['timing']['ticks_per_second']:.1f} ticks/s, robot RSS max "
