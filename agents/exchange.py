@@ -39,8 +39,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-import numpy as np
-
 from agents import controller
 from agents.controller import keyed_uniform, role_of, wrap
 from agents.params import ControllerParams
@@ -395,12 +393,13 @@ def _clearance(obs: Observation, corridor: float) -> float:
     if obs.laser is None:
         return 1.0
     scan = obs.laser
-    ranges = np.asarray(scan.ranges, dtype=float)
-    angles = scan.angle_min + scan.angle_increment * np.arange(ranges.size)
-    finite = np.isfinite(ranges)
-    ahead = ranges[finite] * np.cos(angles[finite])
-    side = np.abs(ranges[finite] * np.sin(angles[finite]))
-    blocking = ahead[(side < corridor) & (ahead > 0.0)]
-    if blocking.size == 0:
+    nearest = math.inf
+    for i, value in enumerate(scan.ranges):
+        if math.isfinite(value):
+            angle = scan.angle_min + scan.angle_increment * i
+            ahead = value * math.cos(angle)
+            if ahead > 0.0 and abs(value * math.sin(angle)) < corridor:
+                nearest = min(nearest, ahead)
+    if nearest == math.inf:
         return 1.0
-    return float(np.clip((blocking.min() - STOP_AT) / (SLOW_FROM - STOP_AT), 0.0, 1.0))
+    return min(max((nearest - STOP_AT) / (SLOW_FROM - STOP_AT), 0.0), 1.0)

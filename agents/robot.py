@@ -7,12 +7,16 @@ token, and declares its own token. It prints `robot <id> ready ...` on stderr on
 
 Each observation runs the `step` of the controller the parameters name (`agents.controllers`) exactly once, in
 arrival order, starting from its `initial_memory(id, seed)`; the command goes to the world and `status(...)` to
-the robot's status key. The zenoh callbacks only push into a queue; the main thread pops from it with a timeout, so it
-notices a signal or a vanished world. It ends with 0 when the world announces "finished" or on SIGINT/SIGTERM,
-and with 1 when the claim fails or the world is gone: its token absent for WORLD_GRACE seconds while this
-robot's own session has a link (to a router or a peer). While the session has no link (a router restarting),
-nothing can be known of the world: the robot keeps waiting, for up to LINK_GRACE seconds, and zenoh reconnects it
-and declares its subscribers and token again.
+the robot's status key. That happens on zenoh's own receiving thread (a callback with `indirect=False`): handing
+the observation to a Python thread and on to the main thread added two thread wake-ups to every round trip. The
+other callbacks only push into a queue; the main thread pops from it with a timeout, so it notices a signal, the
+end of the run or a vanished world.
+
+It ends with 0 when the world announces "finished" or on SIGINT/SIGTERM, and with 1 when the claim fails or the
+world is gone: its token absent for WORLD_GRACE seconds while this robot's own session has a link (to a router
+or a peer). While the session has no link (a router restarting), nothing can be known of the world: the robot
+keeps waiting, for up to LINK_GRACE seconds, and zenoh reconnects it and declares its subscribers and token
+again.
 Observations that do not decode (or are for another robot) are counted and logged, never a crash.
 """
 
@@ -103,6 +107,9 @@ class RobotProcess:
         self.stop = stop
         self.log_stream = log
         self.inbox: queue.Queue[tuple[str, bytes | None]] = queue.Queue()
+        self._step_lock = threading.Lock()  # one observation at a time; none once closing
+        self._cmd_pub: zenoh.Publisher | None = None
+        self._status_pub: zenoh.Publisher | None = None
         self.steps = 0
         self.bad = 0
         self._last_log = -math.inf
@@ -115,11 +122,18 @@ class RobotProcess:
         self.log_stream.write(f"robot {self.robot}: {text}\n")
         self.log_stream.flush()
 
-    # zenoh callbacks: only queue things up
+    # zenoh callbacks: the observation is answered where it arrives; the rest only queue things up
 
     def _on_obs(self, sample: zenoh.Sample) -> None:
-        if not self._closing:
-            self.inbox.put(("obs", sample.payload.to_bytes()))
+        with self._step_lock:
+            if self._closing:
+                return
+            out = self._handle(sample.payload.to_bytes())
+            if out is None:
+                return
+            self._cmd_pub.put(out[0], timestamp=self.session.new_timestamp())
+            self._status_pub.put(out[1], timestamp=self.session.new_timestamp())
+            self.steps += 1
 
     def _on_event(self, sample: zenoh.Sample) -> None:
         if self._closing:
@@ -192,11 +206,11 @@ class RobotProcess:
     def run(self) -> int:
         keys, session = self.keys, self.session
         block = zenoh.CongestionControl.BLOCK
-        cmd_pub = session.declare_publisher(keys.cmd(self.robot), congestion_control=block)
-        status_pub = session.declare_publisher(keys.status(self.robot), congestion_control=block)
+        self._cmd_pub = session.declare_publisher(keys.cmd(self.robot), congestion_control=block)
+        self._status_pub = session.declare_publisher(keys.status(self.robot), congestion_control=block)
         declared = [
-            session.declare_subscriber(keys.obs(self.robot), zenoh.handlers.Callback(self._on_obs)),
-            session.declare_subscriber(keys.world_events, zenoh.handlers.Callback(self._on_event)),
+            session.declare_subscriber(keys.obs(self.robot), zenoh.handlers.Callback(self._on_obs, indirect=False)),
+            session.declare_subscriber(keys.world_events, zenoh.handlers.Callback(self._on_event, indirect=False)),
             session.liveliness().declare_subscriber(
                 keys.alive_world, zenoh.handlers.Callback(self._on_world), history=True
             ),
@@ -210,31 +224,26 @@ class RobotProcess:
         try:
             while True:
                 try:
-                    kind, payload = self.inbox.get(timeout=POLL)
+                    kind, _ = self.inbox.get(timeout=POLL)
                 except queue.Empty:
-                    kind, payload = "idle", None
+                    kind = "idle"
                 if kind == "stop" or self.stop.is_set():
                     self.log(f"stopped after {self.steps} observations")
                     return 0
                 if kind == "finished":
                     self.log(f"run {keys.run} finished; {self.steps} observations")
                     return 0
-                if kind == "obs":
-                    out = self._handle(payload)
-                    if out is not None:
-                        cmd_pub.put(out[0], timestamp=session.new_timestamp())
-                        status_pub.put(out[1], timestamp=session.new_timestamp())
-                        self.steps += 1
                 if (why := self._gone()) is not None:
                     self.log(f"the world of run {keys.run} is gone ({why}); giving up")
                     return 1
         finally:
-            self._closing = True
+            with self._step_lock:  # an observation being answered now is the last
+                self._closing = True
             token.undeclare()
             for entity in declared:
                 entity.undeclare()
-            cmd_pub.undeclare()
-            status_pub.undeclare()
+            self._cmd_pub.undeclare()
+            self._status_pub.undeclare()
             self.inbox.put(("stop", None))
             self.stop.set()  # ends the waker
             waker.join(timeout=5)

@@ -63,16 +63,11 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from agents.multistep import ADAMS_BASHFORTH, adams_bashforth  # noqa: F401 - also the sorter's API
+
 INTEGRATORS = ("euler", "qr", "ab2", "ab3", "ab4")
 
 # Adams-Bashforth weights by order, newest rate first: x += dt * sum(w_i f_(k-i)).
-ADAMS_BASHFORTH: dict[int, tuple[float, ...]] = {
-    1: (1.0,),
-    2: (1.5, -0.5),
-    3: (23 / 12, -16 / 12, 5 / 12),
-    4: (55 / 24, -59 / 24, 37 / 24, -9 / 24),
-}
-
 # Largest dt * (lambda_max - lambda_min) done as one QR factorisation; larger steps are split. At 12 the
 # discarded fill-in of Q^T L Q is still ~1e-15, at 36 ~1e-12, at 120 the result is garbage; 4 leaves margin.
 _QR_MAX_SPREAD = 4.0
@@ -193,16 +188,6 @@ def _rates(b: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _euler_step(b: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     db, da = _rates(b, a)
     return b + dt * db, a + dt * da
-
-
-def adams_bashforth(rates: tuple, order: int):
-    """The Adams-Bashforth combination of `rates` (newest first) at `order`, or at len(rates) while fewer are
-    known (the start-up: Euler, then AB2, ...). Works on floats and on arrays alike."""
-    weights = ADAMS_BASHFORTH[min(order, len(rates))]
-    total = weights[0] * rates[0]
-    for weight, rate in zip(weights[1:], rates[1:], strict=False):
-        total = total + weight * rate
-    return total
 
 
 def _adams_bashforth_stepper(order: int) -> Step:

@@ -7,7 +7,10 @@ One `WorldServer` owns a `World` and a zenoh session. It declares, under the run
   parameters), or an error reply `<reason>: <detail>` (`agents.claims`: an id the scenario does not have, the id
   of a robot that is alive, no free id, the run finishing);
 * a liveliness subscriber on `alive_robots` (with history): robots come and go;
-* a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad).
+* a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad) on
+  zenoh's receiving thread itself (`indirect=False`), which wakes the tick thread once, when the last command of
+  a lockstep tick is in. The publishers are not `express`: an express put writes to the socket on the calling
+  thread (~80 us each here), a plain one queues for zenoh's sender thread, which batches a tick's observations.
 
 It waits until every robot of the scenario is alive, publishes the event "started", then ticks: publish every
 active robot's observation, collect the commands by the run's clock (`world.clocks`: lockstep or realtime), step
@@ -295,7 +298,7 @@ class WorldServer:
             undeclare.callback(publisher.undeclare)
         declared = [
             session.liveliness().declare_token(keys.alive_world),
-            session.declare_subscriber(keys.cmd_any, zenoh.handlers.Callback(self._on_cmd)),
+            session.declare_subscriber(keys.cmd_any, zenoh.handlers.Callback(self._on_cmd, indirect=False)),
             session.declare_queryable(keys.world_claim, zenoh.handlers.Callback(self._on_claim)),
             session.liveliness().declare_subscriber(
                 keys.alive_robots, zenoh.handlers.Callback(self._on_alive), history=True

@@ -43,6 +43,9 @@ ROBOT_GRACE = 10.0
 """Seconds the robots get to leave after the world ended (they leave on its "finished" event) before SIGINT."""
 STOP_GRACE = 5.0
 """Seconds a process gets after SIGINT before SIGKILL."""
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""One BLAS thread each unless the environment says otherwise: the run's processes already outnumber the cores,
+and the world's small matrices gain nothing from more."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,7 +97,7 @@ class Orchestra:
             ["-m", "tools.cli", *argv],
             stdout=stdout,
             group=self.pgid,
-            env=child_environment(drop=(ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG)),
+            env=_child_environment(),
             die_with_parent=True,
             **streams,
         )
@@ -228,6 +231,13 @@ class Orchestra:
         if self.pgid:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.pgid, signal.SIGKILL)  # anything of the group still there (nothing, normally)
+
+
+def _child_environment() -> dict[str, str]:
+    """Ours, minus the zenoh settings of the environment: a run is self-contained on 127.0.0.1 (a FALLIN_LISTEN
+    meant for one process would have them all listen on one port, a FALLIN_MODE=peer would bypass the router)."""
+    blas = {name: "1" for name in BLAS_THREADS if name not in os.environ}
+    return child_environment(drop=(ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG), **blas)
 
 
 def _stop(proc: Child, what: str, grace: float = STOP_GRACE) -> int:
