@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import pytest
 from test_distributed import final_positions, processes  # noqa: F401 - processes: a fixture
-from tools.inprocess import simulate
 
 from tools.bench.robot_process import Watcher, bare_session
+from tools.inprocess import simulate
 from world import scenario as scenarios
 
 SEED = 2

@@ -284,8 +284,10 @@ def test_claim_reply_carries_infinite_max_speed():
 @pytest.mark.parametrize("p", [LIFELIKE, IDEAL, replace(LIFELIKE, max_speed=3)], ids=["lifelike", "ideal", "int"])
 def test_params_round_trip(p):
     data = params_to_dict(p)
-    assert set(data) == set(vars(ControllerParams()))
+    assert set(data) == set(vars(ControllerParams())) - {"name"}  # the paper's controller goes unnamed (v1 bytes)
     assert params_from_dict(data) == p
+    named = params_to_dict(replace(p, name="exchange"))
+    assert named["name"] == "exchange" and params_from_dict(named) == replace(p, name="exchange")
     assert params_from_dict(json.loads(json.dumps(data, allow_nan=False))) == p
 
 

@@ -1,5 +1,7 @@
 """The controller parameters on the wire (a `ClaimReply` carries them): a JSON object of every field of
-`ControllerParams`, an infinite max_speed written "inf"."""
+`ControllerParams`, an infinite max_speed written "inf". The controller's `name` is left out when it is the
+paper's (its default), so that a paper run's claim replies are the bytes of wire version 1 before controllers
+had names, and a robot that knows only the paper's controller refuses any other by its unknown field."""
 
 from __future__ import annotations
 
@@ -22,6 +24,9 @@ _NONFINITE = frozenset({"max_speed"})
 """Parameters that may legitimately be infinite (the ideal profile has no speed limit); they travel as
 "inf"/"-inf"."""
 _INFINITIES = {"inf": math.inf, "-inf": -math.inf}
+LEFT_OUT_WHEN = {"name": "paper"}
+_ABSENT = object()
+"""Parameters written only when they differ from these values (and read as these when absent)."""
 if not set(PARAM_TYPES.values()) <= {float, int, bool, str}:  # pragma: no cover - a new kind of parameter
     raise TypeError(f"agents.wire cannot carry ControllerParams field types {PARAM_TYPES}")
 
@@ -47,7 +52,11 @@ def params_to_dict(params: ControllerParams) -> dict[str, Any]:
     """The JSON-ready dict of `params` (every field; an infinite max_speed as "inf")."""
     if not isinstance(params, ControllerParams):
         raise WireError(f"params: must be a ControllerParams, got {type(params).__name__}")
-    return {name: _value(name, getattr(params, name), "params", outgoing=True) for name in PARAM_TYPES}
+    return {
+        name: _value(name, getattr(params, name), "params", outgoing=True)
+        for name in PARAM_TYPES
+        if LEFT_OUT_WHEN.get(name, _ABSENT) != getattr(params, name)
+    }
 
 
 def params_from_dict(data: Mapping[str, Any]) -> ControllerParams:
@@ -58,6 +67,8 @@ def params_from_dict(data: Mapping[str, Any]) -> ControllerParams:
 def load_params(data: Any, path: str) -> ControllerParams:
     if isinstance(data, Mapping) and not isinstance(data, dict):
         data = dict(data)
+    if isinstance(data, dict):
+        data = {**LEFT_OUT_WHEN, **data}
     check_fields(data, path, tuple(PARAM_TYPES))
     values = {name: _value(name, data[name], path, outgoing=False) for name in PARAM_TYPES}
     try:
@@ -79,7 +90,8 @@ def _schema_type(name: str, kind: type) -> Any:
 
 _SCHEMA_STRUCT = msgspec.defstruct(
     "ControllerParams",
-    [(name, _schema_type(name, kind)) for name, kind in PARAM_TYPES.items()],
+    [(name, _schema_type(name, kind)) for name, kind in PARAM_TYPES.items() if name not in LEFT_OUT_WHEN]
+    + [(name, _schema_type(name, PARAM_TYPES[name]), default) for name, default in LEFT_OUT_WHEN.items()],
     forbid_unknown_fields=True,
 )
 PARAMS_SCHEMA: dict[str, Any] = msgspec.json.schema(_SCHEMA_STRUCT)["$defs"]["ControllerParams"]

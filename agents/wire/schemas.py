@@ -11,6 +11,7 @@ import msgspec
 
 from agents.wire.contract import WIRE_VERSION, WireError, show
 from agents.wire.messages import MESSAGE_TYPES
+from agents.wire.params import LEFT_OUT_WHEN, PARAM_TYPES
 
 _DIALECT = "https://json-schema.org/draft/2020-12/schema"
 _REF = "#/$defs/"
@@ -27,7 +28,12 @@ def _inline(node: Any, defs: dict[str, Any]) -> Any:
         return _inline(defs[node["$ref"].removeprefix(_REF)], defs)
     out = {key: _inline(value, defs) for key, value in node.items() if key not in ("title", "default")}
     if out.get("type") == "object" and "properties" in out:
-        out["required"] = list(out["properties"])
+        # The controller parameters leave out a field that has its default (agents.wire.params), so that field is
+        # optional there, with its default; every other field is required.
+        optional = LEFT_OUT_WHEN if set(out["properties"]) == set(PARAM_TYPES) else {}
+        for name, value in optional.items():
+            out["properties"][name]["default"] = value
+        out["required"] = [name for name in out["properties"] if name not in optional]
     return out
 
 
