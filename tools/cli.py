@@ -37,6 +37,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("tools.commands.sweep", "run a scenario over many seeds and settings, in worker processes or on Dask"),
     "conformance": ("tools.commands.conformance", "check a robot process, in any language, against the wire contract"),
     "schemas": ("tools.commands.schemas", "write the JSON Schema of every wire message into a directory"),
+    "bench": ("tools.commands.bench", "every benchmark in one table, each figure beside its baseline (--quick: CI)"),
 }
 
 
