@@ -1,0 +1,74 @@
+"""`fallin bench`: the quick run CI smokes (every section, each figure positive beside a positive baseline, or
+"not available" with its reason), --only, bad input, and the table."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+from tools.bench import suite
+from tools.procs import Child
+
+QUICK_BUDGET = 85.0  # s: `--quick` promises under a minute on 2 idle cores; CI's are shared
+OPTIONAL = {"sensors"}  # from another branch (tools.bench.sensors): may be missing from this tree
+
+
+def bench(*argv: str, timeout: float = QUICK_BUDGET) -> tuple[int, list[str], list[str]]:
+    proc = Child(["-m", "tools.cli", "bench", *argv], stderr="pipe")  # a group of its own: SIGINT stops it all
+    status = proc.finish(timeout)
+    return status, proc.out, proc.err
+
+
+def positive(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+
+
+def test_quick_json_has_every_section_with_positive_figures_or_reasons() -> None:
+    started = time.monotonic()
+    status, out, err = bench("--quick", "--json")
+    elapsed = time.monotonic() - started
+    assert status == 0, err[-10:]
+    assert elapsed < QUICK_BUDGET
+    document = json.loads(out[-1])
+    assert document["quick"] is True and positive(document["cpus"]) and len(document["load"]) == 3
+    rows = document["rows"]
+    assert {row["section"] for row in rows} == set(suite.SECTIONS)
+    assert set(document["bounds"]) == set(suite.SECTIONS) and all(document["bounds"].values())
+    for row in rows:
+        assert row["figure"], row
+        if not row["available"]:
+            assert row["section"] in OPTIONAL, row  # the others run on any machine with fallin installed
+            assert isinstance(row["reason"], str) and row["reason"], row
+            continue
+        assert positive(row["value"]) and positive(row["baseline"]) and positive(row["ratio"]), row
+        assert math.isclose(row["ratio"], row["value"] / row["baseline"]), row
+        assert row["unit"] and row["baseline_is"], row
+    figures = [row["figure"] for row in rows]
+    assert [f for f in figures if f.startswith("real-time factor")] == [
+        "real-time factor, n=10", "real-time factor, n=100", "real-time factor, n=1000",
+    ]  # fmt: skip
+    assert "lockstep ticks/s, n=4 (processes)" in figures and "obs -> cmd median, n=4" in figures
+
+
+def test_only_runs_the_sections_named_and_prints_a_table() -> None:
+    status, out, err = bench("--quick", "--only", "codec")
+    assert status == 0, err[-10:]
+    text = "\n".join(out)
+    assert "stdlib json" in text and "ratio" in out[2] and "real-time factor" not in text
+    assert "codec: serialisation" in text
+
+
+def test_unknown_section_is_bad_input() -> None:
+    status, _, err = bench("--only", "codec,warp", timeout=30)
+    assert status == 2
+    assert any("unknown section warp" in line for line in err)
+
+
+def test_a_missing_benchmark_is_a_row_with_its_reason() -> None:
+    rows = [suite.unavailable("sensors", "sensor phase", "tools.bench.sensors is not in this tree")]
+    rows.append(suite.figure("codec", "obs encode", 10.0, "µs", 20.0, "stdlib json"))
+    assert rows[1]["ratio"] == 0.5
+    lines = suite.format_table(rows).splitlines()
+    assert "not available" in lines[2] and "not in this tree" in lines[2]
+    assert "0.50x" in lines[3] and "stdlib json" in lines[3]
