@@ -269,7 +269,7 @@ def measure(names: Sequence[str], plan: Plan, ctx: Context) -> list[Row]:
         print(f"fallin bench: {name} ...", file=sys.stderr, flush=True)
         try:
             rows += SECTIONS[name](plan, ctx)
-        except (SectionError, KeyError, TypeError, ValueError) as error:
+        except (SectionError, OSError, KeyError, TypeError, ValueError) as error:  # a bad child's output too
             rows.append(unavailable(name, name, str(error) or type(error).__name__))
     return rows
 

@@ -12,6 +12,7 @@ from typing import Any
 
 from agents.wire import Keys
 from tools.mcap.reader import Recording
+from tools.mcap.writer import RecordingError
 from tools.procs import Child
 from tools.zenoh_args import free_port
 from world.monitor import RunSummary
@@ -95,15 +96,16 @@ class Context:
         return self._endpoint
 
 
-def _stream(ctx: Context, sink: Child, run: str, robots: int, ticks: int) -> dict[str, Any]:
-    """Send `ticks` ticks of record's generated `robots`-robot traffic, flat out, to `sink` (already subscribed),
-    then the "finished" event: the publisher's report (counts per key)."""
+def _stream(ctx: Context, run: str, robots: int, ticks: int) -> tuple[dict[str, Any], Child]:
+    """Send `ticks` ticks of record's generated `robots`-robot traffic of run `run`, flat out, then the "finished"
+    event: the publisher's report (counts per key), and the publisher, to be stopped once the sink has it all
+    (it stays up until then: closing its session at once could drop the tail of its send queue)."""
     argv = ["-m", "tools.bench.record", "publish", "--run", run, "--robots", str(robots), "--tick-rate", str(FLAT_OUT)]
     publisher = ctx.start([*argv, "--ticks", str(ticks), "--finish", "--connect", ctx.endpoint])
     sent_line = publisher.wait_for("^sent ", timeout=READY_TIMEOUT + ticks, stop=ctx.stop)
     if sent_line is None:
         raise SectionError(f"the publisher did not finish: {_reason(publisher, publisher.poll())}")
-    return json.loads(sent_line.string.removeprefix("sent "))
+    return json.loads(sent_line.string.removeprefix("sent ")), publisher
 
 
 def _rate(messages: int, first_ns: int, last_ns: int) -> float:
@@ -117,8 +119,9 @@ def recorder_against_bare(ctx: Context, robots: int, ticks: int) -> dict[str, di
     which messages arrived (first to last arrival; the recorder's log times) and how many were lost."""
     run = f"bench-bare-{robots}"
     sub = ctx.start(["-m", "tools.bench.probes", "subscriber", "--run", run, "--connect", ctx.endpoint], r"^ready")
-    sent = _stream(ctx, sub, run, robots, ticks)
+    sent, publisher = _stream(ctx, run, robots, ticks)
     got_line = sub.wait_for("^received ", timeout=READY_TIMEOUT, stop=ctx.stop)
+    publisher.stop()
     if got_line is None:
         raise SectionError(f"the bare subscriber did not finish: {_reason(sub, sub.poll())}")
     got = json.loads(got_line.string.removeprefix("received "))
@@ -128,13 +131,17 @@ def recorder_against_bare(ctx: Context, robots: int, ticks: int) -> dict[str, di
     run, path = f"bench-record-{robots}", ctx.workdir / "record.mcap"
     argv = ["-m", "tools.cli", "record", str(path), "--run", run, "--force", "--connect", ctx.endpoint]
     recorder = ctx.start(argv, ready=r"ready", stream="err")
-    sent = _stream(ctx, recorder, run, robots, ticks)
+    sent, publisher = _stream(ctx, run, robots, ticks)
     status = recorder.finish(READY_TIMEOUT, ctx.stop)
+    publisher.stop()
     missed = next((int(line.split()[1]) for line in recorder.out if line.startswith("missed ")), None)
     if status != 0 or missed is None:
         raise SectionError(f"the recorder failed: {_reason(recorder, status)}")
     counted = set(sent["counts"]) - {Keys(run).world_events}
-    times = [message.log_time for channel, message in Recording(path).messages(counted)]
+    try:
+        times = [message.log_time for _, message in Recording(path).messages(counted)]
+    except RecordingError as error:
+        raise SectionError(f"the recording cannot be read: {error}") from error
     recorded = {"rate": _rate(len(times), min(times, default=0), max(times, default=0)), "missed": missed}
     recorded["lost"] = sum(n for key, n in sent["counts"].items() if key in counted) - len(times)
     recorded["mean_bytes"] = sent["bytes"] / max(sent["messages"], 1)
@@ -188,11 +195,10 @@ def world_server(ctx: Context, robots: int, ticks: int) -> dict[str, Any]:
     argv = ["-m", "tools.cli", "world", "--scenario", "random", "--robots", str(robots), "--run", run, "--json"]
     argv += ["--connect", endpoint, "--max-time", repr(ticks * tick), "--start-timeout", str(READY_TIMEOUT)]
     world = ctx.start([*argv, "--command-timeout", "60"])
-    ctx.start(
-        ["-m", "tools.bench.probes", "loadgen", "--run", run, "--robots", str(robots), "--connect", endpoint],
-        ready=r"^ready",
-    )
+    argv = ["-m", "tools.bench.probes", "loadgen", "--run", run, "--robots", str(robots), "--connect", endpoint]
+    loadgen = ctx.start(argv, ready=r"^ready")
     status = world.finish(READY_TIMEOUT + ticks * 60, ctx.stop)
+    loadgen.stop()
     line = next((line for line in reversed(world.out) if line.startswith("{")), None)
     if ctx.stop.is_set():
         raise SectionError("interrupted")
