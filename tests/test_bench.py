@@ -3,9 +3,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import signal
+import sys
 import time
+from pathlib import Path
 
 from tools.bench import suite
 from tools.procs import Child
@@ -57,6 +61,31 @@ def test_only_runs_the_sections_named_and_prints_a_table() -> None:
     text = "\n".join(out)
     assert "stdlib json" in text and "ratio" in out[2] and "real-time factor" not in text
     assert "codec: serialisation" in text
+
+
+def processes_of(run: str) -> list[int]:
+    """The pids of this interpreter's processes whose command line names `run`."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        with contextlib.suppress(OSError):
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+            if argv[0].decode() == sys.executable and run.encode() in argv:
+                found.append(int(entry.name))
+    return found
+
+
+def test_sigint_stops_the_section_and_its_children_and_says_so() -> None:
+    proc = Child(["-m", "tools.cli", "bench", "--quick", "--json", "--only", "server,codec"], stderr="pipe")
+    run = "bench-server-1000"
+    proc.expect(r"^fallin bench: server: the world and the load generator .* are up", "err", timeout=60)
+    assert len(processes_of(run)) == 2
+    proc.send(signal.SIGINT)
+    assert proc.finish(60) == 1
+    rows = json.loads(proc.out[-1])["rows"]
+    assert [(row["section"], row["available"], row["reason"]) for row in rows] == [
+        ("server", False, "interrupted"), ("codec", False, "interrupted"),
+    ]  # fmt: skip
+    assert processes_of(run) == []
 
 
 def test_unknown_section_is_bad_input() -> None:

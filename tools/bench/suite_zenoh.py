@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -197,6 +198,9 @@ def world_server(ctx: Context, robots: int, ticks: int) -> dict[str, Any]:
     world = ctx.start([*argv, "--command-timeout", "60"])
     argv = ["-m", "tools.bench.probes", "loadgen", "--run", run, "--robots", str(robots), "--connect", endpoint]
     loadgen = ctx.start(argv, ready=r"^ready")
+    print(
+        f"fallin bench: server: the world and the load generator of {robots} robots are up", file=sys.stderr, flush=True
+    )
     status = world.finish(READY_TIMEOUT + ticks * 60, ctx.stop)
     loadgen.stop()
     line = next((line for line in reversed(world.out) if line.startswith("{")), None)
