@@ -52,6 +52,7 @@ class Plan:
 
     loop_ticks: dict[int, int]
     sensors_sizes: tuple[int, ...]
+    sensors_repeat: int
     codec_samples: int
     lockstep_robots: tuple[int, ...]
     lockstep_ticks: int
@@ -63,8 +64,16 @@ class Plan:
     server_ticks: int
 
 
-QUICK = Plan({10: 30, 100: 6, 1000: 2}, (100,), 15, (4,), 40, 300, 16, 300, 2, 1000, 3)
-FULL = Plan({10: 300, 100: 60, 1000: 6}, (100, 1000), 200, (4, 16, 64), 200, 2000, 64, 400, 4, 1000, 12)
+QUICK = Plan(
+    loop_ticks={10: 30, 100: 6, 1000: 2}, sensors_sizes=(100,), sensors_repeat=2, codec_samples=15,
+    lockstep_robots=(4,), lockstep_ticks=40, pings=300, record_robots=16, record_ticks=300, memory_robots=2,
+    server_robots=1000, server_ticks=3,
+)  # fmt: skip
+FULL = Plan(
+    loop_ticks={10: 300, 100: 60, 1000: 6}, sensors_sizes=(100, 1000), sensors_repeat=5, codec_samples=200,
+    lockstep_robots=(4, 16, 64), lockstep_ticks=200, pings=2000, record_robots=64, record_ticks=400, memory_robots=4,
+    server_robots=1000, server_ticks=12,
+)  # fmt: skip
 BOUNDS = {
     "world": "CPU: one thread; the sensors' work grows with n x neighbours (dense: n^2)",
     "sensors": "CPU: one thread, numpy",
@@ -103,34 +112,25 @@ def unavailable(section: str, what: str, reason: str) -> Row:
 
 
 def world_rows(plan: Plan, ctx: Context) -> list[Row]:
-    rows, per_robot = [], None
+    """The smallest n against real time; each larger n against the smallest's cost per robot, scaled to n."""
+    rows: list[Row] = []
     for n, ticks in sorted(plan.loop_ticks.items()):
         got = python_json(["tools.bench.probes", "loop", "--robots", str(n), "--ticks", str(ticks)], 600, ctx.stop)
         ctx.loops[n] = got
         split = f"world {got['world_ms']:.1f} ms + controllers {got['controllers_ms']:.1f} ms a tick"
         detail = f"{ticks} ticks; {split}; peak RSS {got['peak_rss_mb']:.0f} MB"
-        if per_robot is None:
-            per_robot = got["rtf"] * n
-            rows.append(figure("world", f"real-time factor, n={n}", got["rtf"], "x", 1.0, "real time", detail=detail))
-        else:
-            rows.append(
-                figure(
-                    "world",
-                    f"real-time factor, n={n}",
-                    got["rtf"],
-                    "x",
-                    per_robot / n,
-                    "n=10's cost per robot",
-                    detail=detail,
-                )
-            )
+        smallest = min(ctx.loops)
+        baseline, label = 1.0, "real time"
+        if n != smallest:
+            baseline, label = ctx.loops[smallest]["rtf"] * smallest / n, f"n={smallest}'s cost per robot"
+        rows.append(figure("world", f"real-time factor, n={n}", got["rtf"], "x", baseline, label, detail=detail))
     return rows
 
 
 def sensors_rows(plan: Plan, ctx: Context) -> list[Row]:
     if importlib.util.find_spec("tools.bench.sensors") is None:
         raise SectionError("tools.bench.sensors is not in this tree (branch sensors)")
-    argv = ["tools.bench.sensors", "--json", "--layouts", "spread", "--repeat", "2" if ctx.quick else "5"]
+    argv = ["tools.bench.sensors", "--json", "--layouts", "spread", "--repeat", str(plan.sensors_repeat)]
     got = python_json([*argv, "--sizes", ",".join(map(str, plan.sensors_sizes))], 600, ctx.stop)
     return [
         figure(
@@ -350,7 +350,7 @@ def run(args: argparse.Namespace) -> int:
     with (
         stop_on_signals() as stop,
         tempfile.TemporaryDirectory(prefix="fallin-bench-") as tmp,
-        Context(Path(tmp), stop, args.quick) as ctx,
+        Context(Path(tmp), stop) as ctx,
     ):
         rows = measure(names, plan, ctx)
     document = report(rows, args.quick)

@@ -22,7 +22,7 @@ READY_TIMEOUT = 60.0
 FLAT_OUT = 100_000.0
 """Ticks/s asked of the record publisher: more than it can send, so it sends as fast as the subscriber lets it."""
 MEMORY_WINDOW = 1.0
-"""Seconds of a running lockstep run over which each process's VmRSS is sampled (the peak is kept)."""
+"""Seconds of a running run over which each process's VmRSS is sampled (the peak is kept)."""
 BARE_SESSION = """
 import json, signal, sys
 signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})  # zenoh's threads inherit the mask
@@ -66,8 +66,8 @@ class Context:
     """What the sections share: a scratch directory, the stop event, the in-process loop figures (by n) and a
     zenoh router on a free port of 127.0.0.1, started when a section first asks for it."""
 
-    def __init__(self, workdir: Path, stop: threading.Event, quick: bool) -> None:
-        self.workdir, self.stop, self.quick = workdir, stop, quick
+    def __init__(self, workdir: Path, stop: threading.Event) -> None:
+        self.workdir, self.stop = workdir, stop
         self.loops: dict[int, dict[str, float]] = {}
         self._children = contextlib.ExitStack()
         self._endpoint: str | None = None
