@@ -88,7 +88,15 @@ def test_overrides_apply_on_top_of_the_profile() -> None:
         ({**BASE, "robots": [{"id": 1}]}, "each robot is {id, x[, heading]}"),
         ({"name": "t"}, "needs either a robots list or a [random] table"),
         ({**BASE, "initial_offset": 0.0}, "every y' starts at 0"),
-        ({"random": {"count": 0}}, "random.count must be an integer >= 1"),
+        ({"random": {"count": 0}}, "random.count must be an integer in [1, 1024]"),
+        # The wire's limits, and values that would blow up before the first tick (issue 11, defect 1).
+        ({"random": {"count": 1025}}, "random.count must be an integer in [1, 1024]"),
+        ({"random": {"count": 4, "spacing": math.inf}}, "random.spacing must be a positive number"),
+        ({"random": {"count": 4, "spacing": 1e308}}, "random.spacing must be a positive number"),
+        ({**BASE, "seed": 2**64}, "seed must be an integer in [0, 2**64 - 1]"),
+        ({**BASE, "world": {"tick": math.inf}}, "world.tick must be a finite number > 0"),
+        ({**BASE, "sensors": {"laser_samples": 10**7}}, "sensors.laser_samples must be in [2, 4096]"),
+        ({**BASE, "max_time": math.nan}, "max_time must be a finite number"),
     ],
 )
 def test_bad_scenarios_name_the_problem(data: dict, message: str) -> None:
@@ -100,9 +108,11 @@ def test_all_problems_are_reported_at_once() -> None:
     assert "colour" in text and "max_sped" in text
 
 
-def test_robot_count_below_one_is_refused() -> None:
-    with pytest.raises(sc.ScenarioError, match="at least 1"):
-        sc.load("random", robots=0)
+def test_robot_count_outside_the_wires_ids_is_refused() -> None:
+    for count in (0, 1025, 100_000):
+        with pytest.raises(sc.ScenarioError, match=r"the number of robots must be in \[1, 1024\]"):
+            sc.load("random", robots=count)
+    assert sc.load("random", robots=1024).n == 1024
 
 
 def test_unknown_name_malformed_and_unreadable_files(tmp_path: Path) -> None:

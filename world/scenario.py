@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from agents.params import ControllerParams
+from agents.wire.contract import MAX_LASER_SAMPLES, MAX_ROBOTS, UINT64_MAX
 from world.params import (  # noqa: F401 - re-exported: scenarios and their parameters are one API
     PROFILES,
     BodyParams,
@@ -159,8 +160,8 @@ def _top_level(
         profile_name = "lifelike"
     y0, initial_offset, epsilon = number("y0", 0.0), number("initial_offset", 0.01), number("epsilon", 0.0)
     run_seed = seed if seed is not None else data.get("seed", 1)
-    if isinstance(run_seed, bool) or not isinstance(run_seed, int) or run_seed < 0:
-        problems.append(f"seed must be a non-negative integer, got {run_seed!r}")
+    if isinstance(run_seed, bool) or not isinstance(run_seed, int) or not 0 <= run_seed <= UINT64_MAX:
+        problems.append(f"seed must be an integer in [0, 2**64 - 1], got {run_seed!r}")
         run_seed = 1
     run_max_time = number("max_time", 900.0, positive=True) if max_time is None else max_time
     if not (isinstance(run_max_time, int | float) and math.isfinite(run_max_time) and run_max_time > 0):
@@ -197,10 +198,10 @@ def _profile(data: dict[str, Any], name: str, y0: float, epsilon: float, problem
     }
     sections["controller"] = _replaced(sections["controller"], told, problems)
     world = sections["world"]
-    if world.tick <= 0 or world.substeps < 1:
-        problems.append("world.tick must be > 0 and world.substeps >= 1")
-    if sensors.laser_samples < 2:
-        problems.append("sensors.laser_samples must be >= 2")
+    if not (math.isfinite(world.tick) and world.tick > 0) or world.substeps < 1:
+        problems.append("world.tick must be a finite number > 0 and world.substeps >= 1")
+    if not 2 <= sensors.laser_samples <= MAX_LASER_SAMPLES:
+        problems.append(f"sensors.laser_samples must be in [2, {MAX_LASER_SAMPLES}], got {sensors.laser_samples}")
     return Profile(name=name, **sections)
 
 
@@ -241,8 +242,9 @@ def _override(base: Any, cls: type, section: str, overrides: dict[str, Any], pro
 
 
 def _robots(data: dict[str, Any], count: int | None, seed: int, problems: list[str]) -> tuple[RobotSpec, ...]:
-    if count is not None and (isinstance(count, bool) or not isinstance(count, int) or count < 1):
-        problems.append(f"the number of robots must be at least 1, got {count!r}")
+    """The robots, checked against the wire's limit (ids 1..MAX_ROBOTS) before anything is made for them."""
+    if count is not None and (isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= MAX_ROBOTS):
+        problems.append(f"the number of robots must be in [1, {MAX_ROBOTS}], got {count!r}")
         return ()
     if "random" in data:
         spec = data["random"]
@@ -251,17 +253,24 @@ def _robots(data: dict[str, Any], count: int | None, seed: int, problems: list[s
             return ()
         n = count if count is not None else spec.get("count", 8)
         spacing = spec.get("spacing", 1.0)
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            problems.append(f"random.count must be an integer >= 1, got {n!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_ROBOTS:
+            problems.append(f"random.count must be an integer in [1, {MAX_ROBOTS}], got {n!r}")
             return ()
-        if isinstance(spacing, bool) or not isinstance(spacing, int | float) or not spacing > 0:
-            problems.append(f"random.spacing must be a positive number, got {spacing!r}")
+        if (
+            isinstance(spacing, bool)
+            or not isinstance(spacing, int | float)
+            or not (spacing > 0 and math.isfinite(spacing * n))
+        ):
+            problems.append(f"random.spacing must be a positive number (the line finite), got {spacing!r}")
             return ()
         order = np.random.default_rng(seed).permutation(n)
         return tuple(RobotSpec(id=rank + 1, x=float(order[rank]) * float(spacing)) for rank in range(n))
     listed = data.get("robots")
     if not isinstance(listed, list) or not listed:
         problems.append("a scenario needs either a robots list or a [random] table")
+        return ()
+    if len(listed) > MAX_ROBOTS:
+        problems.append(f"a scenario holds at most {MAX_ROBOTS} robots, this one lists {len(listed)}")
         return ()
     specs = []
     for entry in listed:
