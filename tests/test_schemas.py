@@ -30,7 +30,7 @@ def test_schemas_writes_one_file_per_type_and_refuses_to_overwrite(tmp_path: Pat
     (out / f"obs{SUFFIX}").write_text("mine")
     capsys.readouterr()
     assert cli.main(["schemas", "--out", str(out)]) == 2
-    assert capsys.readouterr().err == f"fallin schemas: {out / f'obs{SUFFIX}'} exists (use --force to overwrite)\n"
+    assert capsys.readouterr().err == f"fallin schemas: {out / f'obs{SUFFIX}'} exists (pass --force to overwrite it)\n"
     assert (out / f"obs{SUFFIX}").read_text() == "mine"
     assert cli.main(["schemas", "--out", str(out), "--force"]) == 0
     assert json.loads((out / f"obs{SUFFIX}").read_text()) == SCHEMAS["obs"]

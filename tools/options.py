@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from tools.outputs import add_force_argument
 from world import scenario as scenarios
 from world.clocks import CLOCKS
 
@@ -49,3 +50,4 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
         "--deadman", type=_positive, default=1.0, help="realtime: stop a robot silent for this many seconds (1)"
     )
     parser.add_argument("--stats", metavar="FILE", help="write timing samples (JSON) to FILE at the end")
+    add_force_argument(parser, "the output files (--stats, --record)")

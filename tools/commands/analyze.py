@@ -14,6 +14,7 @@ trajectories. With two files the two runs stand side by side, as Fig. 4 sets the
 one (FILE on the left, FILE2 on the right). The PNG is tools.analysis.PLOT_WIDTH x PLOT_HEIGHT pixels per run.
 
 A truncated file (its recorder was killed) is analyzed as far as it reads and said to be "incomplete".
+The plot is refused if OUT.png exists (unless --force) or is one of the recordings.
 Exit status: 0 every run ended sorted and converged, 1 some did not, 2 a bad file or argument.
 """
 
@@ -24,21 +25,25 @@ import json
 
 from tools.analysis import analyze, format_text, load, plot
 from tools.errors import BadInput
+from tools.outputs import add_force_argument, check_outputs, removed_on_failure
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE.mcap", help="one recording, or two to set side by side")
     parser.add_argument("--plot", metavar="OUT.png", help="draw Fig. 4's x(t) and y(x) graphs into a PNG file")
     parser.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    add_force_argument(parser, "the --plot file")
 
 
 def run(args: argparse.Namespace) -> int:
     if len(args.files) > 2:
         raise BadInput("give one recording, or two to set side by side")
+    check_outputs(args.plot, force=args.force, inputs=args.files)
     runs = [(data, analyze(data)) for data in map(load, args.files)]
     if args.plot:
         try:
-            plot(runs, args.plot)
+            with removed_on_failure(args.plot):
+                plot(runs, args.plot)
         except (OSError, ValueError) as exc:
             raise BadInput(f"cannot write the plot {args.plot}: {exc}") from None
     reports = [report for _, report in runs]

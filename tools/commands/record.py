@@ -26,6 +26,7 @@ from agents.wire import Keys
 from tools.errors import BadInput, Failed
 from tools.mcap.recorder import LiveRecorder
 from tools.mcap.writer import WALL_CLOCK, Recorder, run_metadata
+from tools.outputs import add_force_argument, check_outputs
 from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 
 DEFAULT_QUEUE = 20000
@@ -42,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="extra entry of the file's 'fallin' metadata record, repeatable (e.g. scenario=paper-a)",
     )
-    parser.add_argument("--force", action="store_true", help="overwrite OUT.mcap if it exists")
+    add_force_argument(parser, "OUT.mcap")
     parser.add_argument(
         "--queue", type=int, default=DEFAULT_QUEUE, help=f"samples buffered for the writer (default {DEFAULT_QUEUE})"
     )
@@ -59,21 +60,12 @@ def _parse_metadata(items: list[str]) -> dict[str, str]:
     return out
 
 
-def _output(args: argparse.Namespace) -> Path:
-    output = Path(args.output)
-    if output.is_dir():
-        raise BadInput(f"{output} is a directory")
-    if output.exists() and not args.force:
-        raise BadInput(f"{output} exists (pass --force to overwrite it)")
-    return output
-
-
 def run(args: argparse.Namespace) -> int:
     keys = Keys(args.run)
     extra = _parse_metadata(args.metadata)
     if args.queue < 1:
         raise BadInput("--queue must be at least 1")
-    output = _output(args)
+    [output] = check_outputs(args.output, force=args.force)
     with contextlib.ExitStack() as stack:  # unwinds in reverse: subscribers, writer and file, session, signals
         stop = stack.enter_context(stop_on_signals())
         session = stack.enter_context(open_session(args))

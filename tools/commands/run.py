@@ -31,6 +31,7 @@ import time
 
 from agents.wire import check_run
 from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
+from tools.outputs import check_outputs
 from tools.procs import READY, Child, child_environment
 from tools.zenoh_args import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG, free_port, stop_on_signals
 from world import scenario as scenarios
@@ -135,6 +136,8 @@ class Orchestra:
         itself on the world's "finished" event."""
         sc = self.scenario
         argv = ["record", self.args.record, "--run", self.name, "--connect", self.endpoint]
+        if self.args.force:
+            argv.append("--force")
         for key, value in (("scenario", sc.name), ("profile", sc.profile.name), ("seed", sc.seed)):
             argv += ["--metadata", f"{key}={value}"]
         self.recorder = self._start_helper(argv, "recorder", ready_on="err")
@@ -160,8 +163,9 @@ class Orchestra:
                 argv += [flag, str(value)]
         argv += ["--clock", a.clock, "--rate", repr(a.rate), "--start-timeout", repr(a.start_timeout)]
         argv += ["--command-timeout", repr(a.command_timeout), "--deadman", repr(a.deadman)]
-        if a.json:
-            argv.append("--json")
+        for flag, on in (("--json", a.json), ("--force", a.force)):
+            if on:
+                argv.append(flag)
         return argv
 
     def play(self) -> int:
@@ -240,6 +244,7 @@ def _stop(proc: Child, what: str, grace: float = STOP_GRACE) -> int:
 def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     name = check_run(args.run) if args.run is not None else fresh_run_name()
+    check_outputs(args.record, args.stats, force=args.force)  # before the router: nothing to stop or remove
     with stop_on_signals() as stop:
         orchestra = Orchestra(args, scenario, name, stop)
         try:

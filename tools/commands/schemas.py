@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from agents.wire import SCHEMAS
+from tools.errors import BadInput
+from tools.outputs import add_force_argument, check_outputs, removed_on_failure
 
 SUFFIX = ".schema.json"
 
@@ -30,35 +31,28 @@ def rendered() -> dict[str, str]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="the directory (made if missing)")
-    parser.add_argument("--force", action="store_true", help="overwrite schema files that exist")
+    add_force_argument(parser, "schema files")
 
 
-def _problem(out: Path, files: dict[str, str], force: bool) -> str | None:
-    """Why the files cannot be written into `out`, checked before anything is made; None if they can."""
+def _check(out: Path, files: dict[str, str], force: bool) -> None:
+    """BadInput saying why the files cannot be written into `out`, checked before anything is made."""
     if out.exists() and not out.is_dir():
-        return f"--out {out} is not a directory"
+        raise BadInput(f"--out {out} is not a directory")
     if not out.exists() and not out.parent.is_dir():
-        return f"--out {out}: its parent directory {out.parent} does not exist"
-    for target in (out / name for name in files):
-        if target.is_dir():
-            return f"{target} is a directory"
-        if target.exists() and not force:
-            return f"{target} exists (use --force to overwrite)"
-    return None
+        raise BadInput(f"--out {out}: its parent directory {out.parent} does not exist")
+    if out.is_dir():
+        check_outputs(*(out / name for name in files), force=force)
 
 
 def run(args: argparse.Namespace) -> int:
     out, files = Path(args.out), rendered()
-    problem = _problem(out, files, args.force)
-    if problem is not None:
-        print(f"fallin schemas: {problem}", file=sys.stderr)
-        return 2
+    _check(out, files, args.force)
     try:
         out.mkdir(exist_ok=True)
         for name, text in files.items():
-            (out / name).write_text(text, encoding="utf-8")
+            with removed_on_failure(out / name) as target:
+                target.write_text(text, encoding="utf-8")
     except OSError as error:
-        print(f"fallin schemas: cannot write into {out}: {error.strerror or error}", file=sys.stderr)
-        return 2
+        raise BadInput(f"cannot write into {out}: {error.strerror or error}") from None
     print(f"wrote {len(files)} schemas into {out}: {', '.join(files)}")
     return 0

@@ -10,6 +10,7 @@ import json
 from tools.errors import BadInput
 from tools.inprocess import simulate
 from tools.options import add_scenario_arguments, scenario_from_args
+from tools.outputs import add_force_argument, check_outputs
 from tools.terminal import Progress, print_summary
 from world.monitor import exit_status
 
@@ -22,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also write the run into an MCAP file, as `fallin record` would (read it with fallin info/analyze/replay)",
     )
     parser.add_argument("--run", default="sim", help="run name of the recorded keys, fallin/RUN/... (default sim)")
+    add_force_argument(parser, "the --record file")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,9 +32,11 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "record", None):
         from tools.mcap.sim import SimRecording  # only a recording sim needs mcap
 
+        force = getattr(args, "force", False)
+        check_outputs(args.record, force=force)
         try:
-            recording = SimRecording(args.record, args.run, scenario)
-        except (OSError, ValueError) as exc:  # ValueError: WireError for a bad --run
+            recording = SimRecording(args.record, args.run, scenario, overwrite=force)
+        except ValueError as exc:  # WireError for a bad --run
             raise BadInput(f"cannot record into {args.record}: {exc}") from None
     report = None
     progress = Progress(scenario)

@@ -18,6 +18,8 @@ import time
 from typing import Any, TextIO
 
 from tools import sweep, sweep_report
+from tools.errors import BadInput
+from tools.outputs import add_force_argument, check_outputs, removed_on_failure
 from world import scenario as scenarios
 
 
@@ -43,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="RESULTS.json", help="write every run, and how to rerun it, as JSON")
     parser.add_argument("--plot", metavar="OUT.png", help="plot convergence time and success rate against n")
     parser.add_argument("--compare", nargs=2, metavar=("A.json", "B.json"), help="two results side by side")
+    add_force_argument(parser, "--out and --plot files")
 
 
 def spec_from_args(args: argparse.Namespace) -> sweep.Spec:
@@ -102,17 +105,20 @@ class Bar:
             self.stream.flush()
 
 
-def _writable(path: str | None) -> None:
+def _writable(*paths: str | None, force: bool, inputs: tuple[str, ...] = ()) -> None:
     """Fail before the runs, not after them, when a file cannot be written where asked."""
-    if path and not os.path.isdir(os.path.dirname(path) or "."):
-        raise sweep.SweepError(f"cannot write {path}: no directory {os.path.dirname(path)}")
+    try:
+        check_outputs(*paths, force=force, inputs=inputs)
+    except BadInput as error:
+        raise sweep.SweepError(str(error)) from None
 
 
-def _compare(paths: list[str], plot: str | None) -> int:
+def _compare(paths: list[str], plot: str | None, force: bool) -> int:
+    _writable(plot, force=force, inputs=tuple(paths))
     documents = [sweep_report.load(path) for path in paths]
-    _writable(plot)
     if plot:
-        sweep_report.plot(documents, plot)
+        with removed_on_failure(plot):
+            sweep_report.plot(documents, plot)
     print(sweep_report.compare(*documents, names=("A", "B")))
     return 0
 
@@ -120,10 +126,9 @@ def _compare(paths: list[str], plot: str | None) -> int:
 def run(args: argparse.Namespace) -> int:
     try:
         if args.compare:
-            return _compare(args.compare, args.plot)
+            return _compare(args.compare, args.plot, args.force)
         spec = spec_from_args(args)
-        _writable(args.out)
-        _writable(args.plot)
+        _writable(args.out, args.plot, force=args.force)
         sweep.check(spec)
         jobs = spec.jobs()
         bar = Bar(len(jobs))
@@ -145,10 +150,11 @@ def run(args: argparse.Namespace) -> int:
     document = sweep.results_document(spec, jobs, results, sys.argv)
     try:
         if args.out:
-            with open(args.out, "w") as out:
+            with removed_on_failure(args.out), open(args.out, "w") as out:
                 json.dump(document, out, indent=1)
         if args.plot:
-            sweep_report.plot([document], args.plot)
+            with removed_on_failure(args.plot):
+                sweep_report.plot([document], args.plot)
     except OSError as error:
         print(f"fallin sweep: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
         return 1

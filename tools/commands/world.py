@@ -16,6 +16,7 @@ import sys
 
 from agents.wire import check_run
 from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
+from tools.outputs import check_outputs, removed_on_failure
 from tools.terminal import Progress, print_summary
 from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 from world.server import ServerOptions, WorldServer, write_stats
@@ -37,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     check_run(args.run)
     scenario = scenario_from_args(args)
+    check_outputs(args.stats, force=args.force)
     options = ServerOptions(
         clock=args.clock,
         rate=args.rate,
@@ -53,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
             progress.close()
     if args.stats:
         try:
-            write_stats(args.stats, report, server)
+            with removed_on_failure(args.stats):
+                write_stats(args.stats, report, server)
         except OSError as error:
             _say(f"cannot write {args.stats}: {error.strerror or error}")
     if report is not None:

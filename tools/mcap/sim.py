@@ -9,6 +9,7 @@ from typing import Any
 from agents import wire
 from agents.controller import status
 from agents.wire import Keys, WireError, WorldState
+from tools.errors import BadInput
 from tools.mcap.writer import SIM_CLOCK, Recorder, run_metadata
 from world.monitor import RunSummary
 from world.scenario import drawing
@@ -27,9 +28,18 @@ class SimRecording:
     observations' time) and the world state after the tick, and a "finished" event carrying the summary at the
     end. It only reads what it is given; the "started" event carries the body footprint the scene draws."""
 
-    def __init__(self, path: str | os.PathLike[str], run: str, scenario: Any, *, argv: list[str] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        run: str,
+        scenario: Any,
+        *,
+        overwrite: bool = False,
+        argv: list[str] | None = None,
+    ) -> None:
         self.keys = Keys(run)
-        metadata = run_metadata(
+        self.path, self.overwrite = path, overwrite
+        self.metadata = run_metadata(
             run,
             SIM_CLOCK,
             scenario=scenario.name,
@@ -42,7 +52,7 @@ class SimRecording:
                 "params": json.dumps(wire.params_to_dict(scenario.profile.controller), separators=(",", ":")),
             },
         )
-        self.recorder = Recorder(path, run, metadata, overwrite=True)
+        self.recorder: Recorder | None = None  # opened by `start`, once the world is built
         self._detail = {
             "scenario": scenario.name,
             "profile": scenario.profile.name,
@@ -52,7 +62,12 @@ class SimRecording:
         self._last = 0
 
     def start(self, initial: WorldState) -> None:
-        """The "started" event and the initial world state (the one simulate's own world starts from)."""
+        """Open the file; write the "started" event and the initial world state (the one simulate's own world
+        starts from)."""
+        try:
+            self.recorder = Recorder(self.path, self.keys.run, self.metadata, overwrite=self.overwrite)
+        except OSError as exc:
+            raise BadInput(f"cannot record into {self.path}: {exc.strerror or exc}") from None
         started = wire.Event("started", tick=initial.tick, t=initial.t, detail=self._detail)
         self._last = sim_time_ns(initial.t)
         self.recorder.write(self.keys.world_events, wire.encode(started), self._last)
@@ -74,7 +89,9 @@ class SimRecording:
         write(keys.world_state, wire.encode(state), self._last)
 
     def finish(self, report: RunSummary | None) -> None:
-        """Write the "finished" event (its detail the summary) and finalize the file."""
+        """Write the "finished" event (its detail the summary) and finalize the file (if `start` opened one)."""
+        if self.recorder is None:
+            return
         try:
             if report is not None:
                 detail = wire.json_safe(report.to_dict())

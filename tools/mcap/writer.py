@@ -50,6 +50,7 @@ from mcap.writer import CompressionType, Writer
 
 from agents import wire
 from agents.wire import Keys, WireError, WorldState
+from tools.outputs import removed_on_failure
 from tools.scene import SCENE_ENCODING, SCENE_SCHEMA, SceneTracker, scene_topic
 
 SCHEMA_ENCODING = "jsonschema"
@@ -151,14 +152,19 @@ class Recorder:
         self.scene = scene
         self._scene = SceneTracker(run, sensors=False)
         self.counts: dict[str, int] = {}
-        self._stream: BinaryIO = open(self.path, "wb" if overwrite else "xb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._closed = False
-        self._writer.start(profile="", library=f"fallin {versions()['fallin_version']}")
-        self._writer.add_metadata(METADATA_NAME, dict(metadata))
-        self._writer.flush()
+        with removed_on_failure(self.path):  # a header that could not be written is no recording
+            self._stream: BinaryIO = open(self.path, "wb" if overwrite else "xb")  # noqa: SIM115 - closed in close()
+            try:
+                self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+                self._writer.start(profile="", library=f"fallin {versions()['fallin_version']}")
+                self._writer.add_metadata(METADATA_NAME, dict(metadata))
+                self._writer.flush()
+            except BaseException:
+                self._stream.close()
+                raise
         self._last_flush = time.monotonic()
 
     @property
