@@ -49,7 +49,7 @@ class RunData:
 def load(path: str | Path) -> RunData:
     """Read a recording's world states, events, statuses and per-robot counts. RecordingError if unusable."""
     recording = Recording(path)
-    overview = recording.overview()
+    overview = recording.overview(verify=False)  # the pass below checks every chunk
     if overview.run is None:
         raise RecordingError(f"{path}: no run name in the metadata or the topics")
     keys = Keys(overview.run)
@@ -71,7 +71,9 @@ def load(path: str | Path) -> RunData:
         except WireError:
             data.bad += 1
     if not data.states:
-        what = " (the file is incomplete)" if recording.incomplete else ""
+        what = ""
+        if recording.incomplete:
+            what = f" (the file is {'damaged' if recording.damaged else 'incomplete'}: {recording.problem})"
         raise RecordingError(f"{path}: no world states of run {overview.run} to analyze{what}")
     data.ids = sorted({r.id for state in data.states for r in state.robots})
     column = {robot_id: i for i, robot_id in enumerate(data.ids)}
@@ -220,7 +222,7 @@ def _status_overview(data: RunData) -> Overview:
     """The overview with the counts of the pass just made (a truncated file's readable messages)."""
     overview = data.overview
     if data.recording.incomplete and overview.finalized:
-        overview.problem = data.recording.problem
+        overview.problem, overview.damaged = data.recording.problem, data.recording.damaged
     return overview
 
 

@@ -3,12 +3,17 @@ rates, its schemas and the run's metadata.
 
     fallin info FILE.mcap [--json]
 
-A finalized file (one with a summary and footer) answers from its summary. A file whose recorder died (no
-footer) is read linearly up to its last readable chunk and reported as
+A finalized file (one with a summary and footer) that proves intact answers from its summary. A file whose
+recorder died (no footer) is read linearly up to its last readable chunk and reported as
 "incomplete (not finalized): N messages readable".
 
-Exit status: 0, or 2 for a file that is no fallin recording (missing, a directory, unreadable, empty, not MCAP,
-or without fallin channels), with a one-line message.
+Every chunk is read and its CRC and decompression checked (as `mcap doctor` does), and so is the data section's
+CRC: a file with a chunk that fails is reported as "damaged: chunk K at byte B (messages logged T0 to T1 in):
+WHY; N messages readable before it".
+
+Exit status: 0 (a file cut short by a killed recorder included), 1 for a damaged file (its report printed all
+the same), or 2 for a file that is no fallin recording (missing, a directory, unreadable, empty, not MCAP, or
+without fallin channels), with a one-line message.
 """
 
 from __future__ import annotations
@@ -29,4 +34,4 @@ def run(args: argparse.Namespace) -> int:
     _, overview = open_recording(args.file)
     info = as_dict(overview)
     print(json.dumps(info) if args.json else format_text(info))
-    return 0
+    return 1 if overview.damaged else 0

@@ -33,7 +33,7 @@ import zenoh
 
 from agents.wire import RUN_PATTERN, WireError, check_run
 from tools.errors import BadInput
-from tools.mcap.reader import Recording
+from tools.mcap.reader import Recording, status_line
 from tools.mcap.replayer import Plan, Replayer
 from tools.mcap.writer import alive_topic, scene_topic
 from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
@@ -118,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     topics = [c.topic for c in overview.channels if c.count and c.topic not in skip and plan.selected(c.topic)]
     if not topics and not (overview.run and any(c.topic == alive_topic(plan.recorded_run) for c in overview.channels)):
         why = f"no recorded key matches --keys {args.keys}" if args.keys else "no messages to replay"
+        if overview.problem is not None:
+            why += f" ({status_line(overview)})"
         raise BadInput(f"{args.file}: {why}")
     for topic in topics:
         try:
@@ -126,8 +128,8 @@ def run(args: argparse.Namespace) -> int:
             raise BadInput(f"{topic} would become the invalid key {plan.target(topic)!r}") from None
     if plan.run == plan.recorded_run and not plan.remaps:
         print(f"fallin replay: replaying into the recorded run's own namespace {plan.run!r}", file=sys.stderr)
-    if not recording.finalized:
-        print(f"fallin replay: {args.file} is incomplete (not finalized): replaying what is readable", file=sys.stderr)
+    if overview.problem is not None:
+        print(f"fallin replay: {args.file}: {status_line(overview)}: replaying what is readable", file=sys.stderr)
     total_s = max(overview.duration - args.start_offset, 0.0)
     with stop_on_signals() as stop, open_session(args) as session:
         replayer = Replayer(session, recording, plan, stop)

@@ -35,6 +35,9 @@ class Overview:
     metadata: dict[str, str]
     clock: str
     run: str | None
+    damaged: bool = False
+    """A chunk or record fails its CRC, its decompression or its parse (`problem` says where); not set for a file
+    merely cut short by a killed recorder."""
 
     @property
     def duration(self) -> float:
@@ -44,11 +47,12 @@ class Overview:
 
 
 def status_line(overview: Overview) -> str:
-    """'finalized' or 'incomplete (not finalized): N messages readable'."""
+    """'finalized', 'damaged: WHERE; N messages readable before it' or 'incomplete (not finalized): N messages
+    readable'."""
     if overview.finalized and overview.problem is None:
         return "finalized"
-    if overview.finalized:
-        return f"incomplete (damaged: {overview.problem}): {overview.messages} messages readable"
+    if overview.damaged or overview.finalized:
+        return f"damaged: {overview.problem}; {overview.messages} messages readable before it"
     return f"incomplete (not finalized): {overview.messages} messages readable"
 
 
@@ -59,6 +63,7 @@ def as_dict(overview: Overview) -> dict:
         "bytes": overview.size,
         "finalized": overview.finalized,
         "complete": overview.finalized and overview.problem is None,
+        "damaged": overview.damaged,
         "status": status_line(overview),
         "problem": overview.problem,
         "run": overview.run,
@@ -98,7 +103,8 @@ def format_text(info: dict) -> str:
     clock = "simulated time" if info["clock"] == "sim" else "wall clock"
     lines = [
         f"file      {info['file']} ({_size(info['bytes'])})",
-        f"status    {info['status']}" + (f" -- stopped at: {info['problem']}" if info["problem"] else ""),
+        f"status    {info['status']}"
+        + (f" -- stopped at: {info['problem']}" if info["problem"] and not info["damaged"] else ""),
         f"run       {info['run'] or '?'}  ({clock})",
         f"duration  {info['duration']:.3f} s   messages {info['messages']}",
     ]

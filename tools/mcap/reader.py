@@ -5,6 +5,7 @@ to its last readable record and reported as incomplete."""
 from __future__ import annotations
 
 import os
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,8 +13,8 @@ from typing import BinaryIO
 
 from mcap.exceptions import EndOfFile
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from agents import wire
 from tools.mcap.overview import ChannelInfo, Overview, status_line
@@ -30,7 +31,23 @@ class _ScanState:
     messages: int = 0
     footer: bool = False
     problem: str | None = None
+    damaged: bool = False
+    """The problem is damage (a chunk or the data section fails its CRC or does not decompress, a record does not
+    parse), not the end of a file whose recorder was killed."""
+    chunks: int = 0
+    first_time: int | None = None
     done: bool = False
+
+
+def _seconds(log_time: int, state: _ScanState) -> str:
+    first = state.first_time if state.first_time is not None else log_time
+    return f"{(log_time - first) / 1e9:.3f} s"
+
+
+def _damaged_chunk(chunk: Chunk, offset: int, state: _ScanState, exc: BaseException) -> str:
+    """Where a chunk that fails its CRC or its decompression lies: its number, byte offset and log times."""
+    start, end = _seconds(chunk.message_start_time, state), _seconds(chunk.message_end_time, state)
+    return f"chunk {state.chunks} at byte {offset} (messages logged {start} to {end} in): {_describe(exc)}"
 
 
 def _describe(exc: BaseException) -> str:
@@ -88,26 +105,19 @@ class Recording:
         return self._state.problem
 
     def messages(self, topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
-        """(channel, message) in file order; stops quietly at the first damaged or truncated record."""
+        """(channel, message) in file order, every chunk's CRC checked; stops quietly at the first damaged or
+        truncated record (then `problem` says what and where)."""
         state = self._state = _ScanState()
         try:
             stream = open(self.path, "rb")  # noqa: SIM115 - closed below
         except OSError as exc:
             raise RecordingError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
         with stream:
-            records = StreamReader(stream, record_size_limit=max(self.size, 1)).records
-            while True:
-                try:
-                    record = next(records)
-                except StopIteration:
-                    break
-                except Exception as exc:  # truncated or damaged: what came before stands
-                    state.problem = _describe(exc)
-                    break
+            for record in self._records(stream, state):
                 if isinstance(record, Message):
                     channel = state.channels.get(record.channel_id)
                     if channel is None:
-                        state.problem = f"message on unknown channel {record.channel_id}"
+                        state.problem, state.damaged = f"message on unknown channel {record.channel_id}", True
                         break
                     state.messages += 1
                     if topics is None or channel.topic in topics:
@@ -121,17 +131,64 @@ class Recording:
                 elif isinstance(record, Footer):
                     state.footer = True
         if self.finalized and not state.footer and state.problem is None:
-            state.problem = "no footer reached"
+            state.problem, state.damaged = "no footer reached", True
         state.done = True
 
-    def overview(self) -> Overview:
-        """Channels, counts, times, schemas and metadata. A finalized file answers from its summary; another
-        is scanned to its last readable record. Raises RecordingError if it is no fallin recording."""
+    def _records(self, stream: BinaryIO, state: _ScanState) -> Iterator[McapRecord]:
+        """Every record in file order, each chunk's own records in its place, the chunks' and the data section's
+        CRCs checked (as `mcap doctor` does). At the first record that cannot be read it notes the problem in
+        `state` and stops."""
+        records = StreamReader(
+            stream, emit_chunks=True, validate_crcs=True, record_size_limit=max(self.size, 1)
+        ).records
+        while True:
+            offset = stream.tell()  # where the next record starts (a buffered file's logical position)
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except Exception as exc:  # truncated or damaged: what came before stands
+                # A file cut short (its recorder killed) ends inside its last record; in one that claims to be
+                # complete, or before the end, a record that does not read is damage.
+                state.damaged = self.finalized or not self._runs_past_the_end(stream, offset)
+                state.problem = _describe(exc) + (f" (the record at byte {offset})" if state.damaged else "")
+                return
+            if not isinstance(record, Chunk):
+                yield record
+                continue
+            state.chunks += 1
+            if state.first_time is None:
+                state.first_time = record.message_start_time
+            try:
+                inner = breakup_chunk(record, validate_crc=True)
+            except Exception as exc:
+                state.problem, state.damaged = _damaged_chunk(record, offset, state, exc), True
+                return
+            yield from inner
+
+    def _runs_past_the_end(self, stream: BinaryIO, offset: int) -> bool:
+        """Whether the record at `offset` would end beyond the end of the file (opcode, length, then content)."""
+        stream.seek(offset)
+        head = stream.read(9)
+        return len(head) < 9 or offset + 9 + struct.unpack_from("<Q", head, 1)[0] > self.size
+
+    @property
+    def damaged(self) -> bool:
+        """After a full `messages()` pass: the file is damaged (`problem` says where), not merely cut short."""
+        return self._state.damaged
+
+    def overview(self, verify: bool = True) -> Overview:
+        """Channels, counts, times, schemas and metadata. Every file is scanned to its last readable record,
+        checking each chunk's CRC and decompression (unless `verify` is False and the file is finalized: a caller
+        that reads every message next learns of damage from that pass); a finalized file that proves intact
+        answers from its summary. Raises RecordingError if it is no fallin recording."""
         summary = self._summary
-        if self.finalized and summary is not None and summary.statistics is not None:
-            channels, schemas, meta_records, messages, problem, start, end = self._from_summary(summary)
-        else:
-            channels, schemas, meta_records, messages, problem, start, end = self._from_scan()
+        scanned = None
+        if verify or not self.finalized or summary is None or summary.statistics is None:
+            scanned = self._from_scan()
+        if self.finalized and summary is not None and summary.statistics is not None and not self._state.problem:
+            scanned = self._from_summary(summary)
+        channels, schemas, meta_records, messages, problem, start, end = scanned
         metadata: dict[str, str] = {}
         for record in meta_records:
             if record.name == METADATA_NAME:
@@ -145,6 +202,7 @@ class Recording:
             size=self.size,
             finalized=self.finalized,
             problem=problem,
+            damaged=self._state.damaged,
             messages=messages,
             start=start,
             end=end,
