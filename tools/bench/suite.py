@@ -78,8 +78,8 @@ BOUNDS = {
     "world": "CPU: one thread; the sensors' work grows with n x neighbours (dense: n^2)",
     "sensors": "CPU: one thread, numpy",
     "codec": "serialisation: CPU, one thread (msgspec against the C json of the standard library)",
-    "lockstep": "context switches: n robots + world + router share 2 cores; each hop wakes a zenoh thread, "
-    "then a Python thread under the GIL",
+    "lockstep": "CPU and context switches: n robots + world + router share 2 cores; each hop wakes a zenoh "
+    "thread, which takes the process's GIL",
     "record": "GIL: the zenoh callback and the MCAP writer thread share one interpreter; the Python publisher "
     "may bound both sides",
     "memory": "imports: what a robot loads beyond zenoh + numpy",
