@@ -54,7 +54,7 @@ def box_corners(centers: ArrayLike, headings: ArrayLike, length: ArrayLike, widt
     return np.stack([x, y], axis=-1)
 
 
-def _slab(u0: FloatArray, du: FloatArray, half: FloatArray) -> tuple[FloatArray, FloatArray]:
+def slab(u0: FloatArray, du: FloatArray, half: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Parameter interval [enter, leave] over which u0 + t * du lies in [-half, half] (one axis of a slab
     test). Where du == 0 the interval is everything (inside the slab) or empty (outside)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -96,8 +96,8 @@ def segment_hits_box(
 
     A zero-length segment is a point: it meets the box when the point is in it."""
     u0, v0, du, dv = _to_box_frame(x0, y0, np.subtract(x1, x0), np.subtract(y1, y0), cx, cy, heading)
-    enter_u, leave_u = _slab(u0, du, np.asarray(length, dtype=np.float64) / 2.0)
-    enter_v, leave_v = _slab(v0, dv, np.asarray(width, dtype=np.float64) / 2.0)
+    enter_u, leave_u = slab(u0, du, np.asarray(length, dtype=np.float64) / 2.0)
+    enter_v, leave_v = slab(v0, dv, np.asarray(width, dtype=np.float64) / 2.0)
     enter = np.maximum(np.maximum(enter_u, enter_v), 0.0)
     leave = np.minimum(np.minimum(leave_u, leave_v), 1.0)
     return enter <= leave
@@ -116,8 +116,8 @@ def ray_box_distance(
     """Distance from (ox, oy) along the world-frame direction `angle` to the closed oriented box, element-wise
     and broadcasting: math.inf when the ray misses, 0 when it starts inside (or on the edge of) the box."""
     u0, v0, du, dv = _to_box_frame(ox, oy, np.cos(angle), np.sin(angle), cx, cy, heading)
-    enter_u, leave_u = _slab(u0, du, np.asarray(length, dtype=np.float64) / 2.0)
-    enter_v, leave_v = _slab(v0, dv, np.asarray(width, dtype=np.float64) / 2.0)
+    enter_u, leave_u = slab(u0, du, np.asarray(length, dtype=np.float64) / 2.0)
+    enter_v, leave_v = slab(v0, dv, np.asarray(width, dtype=np.float64) / 2.0)
     enter = np.maximum(np.maximum(enter_u, enter_v), 0.0)
     leave = np.minimum(leave_u, leave_v)
     return np.where(enter <= leave, enter, np.inf)

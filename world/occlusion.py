@@ -62,8 +62,8 @@ def _segment_hits(bodies: _Bodies, a: IntArray, b: IntArray, m: IntArray) -> Boo
     dx, dy = x[b] - x0, y[b] - y0
     cos, sin = bodies.cos[m], bodies.sin[m]
     rx, ry = x0 - cx, y0 - cy
-    enter_u, leave_u = geometry._slab(cos * rx + sin * ry, cos * dx + sin * dy, bodies.half_length)
-    enter_v, leave_v = geometry._slab(-sin * rx + cos * ry, -sin * dx + cos * dy, bodies.half_width)
+    enter_u, leave_u = geometry.slab(cos * rx + sin * ry, cos * dx + sin * dy, bodies.half_length)
+    enter_v, leave_v = geometry.slab(-sin * rx + cos * ry, -sin * dx + cos * dy, bodies.half_width)
     enter = np.maximum(np.maximum(enter_u, enter_v), 0.0)
     leave = np.minimum(np.minimum(leave_u, leave_v), 1.0)
     return enter <= leave

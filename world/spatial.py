@@ -191,8 +191,8 @@ def _ray_hits(
     c, s = cos[target], sin[target]
     rx, ry = pos[viewer, 0] - pos[target, 0], pos[viewer, 1] - pos[target, 1]
     dx, dy = np.cos(angle), np.sin(angle)
-    enter_u, leave_u = geometry._slab(c * rx + s * ry, c * dx + s * dy, np.asarray(length, dtype=np.float64) / 2.0)
-    enter_v, leave_v = geometry._slab(-s * rx + c * ry, -s * dx + c * dy, np.asarray(width, dtype=np.float64) / 2.0)
+    enter_u, leave_u = geometry.slab(c * rx + s * ry, c * dx + s * dy, np.asarray(length, dtype=np.float64) / 2.0)
+    enter_v, leave_v = geometry.slab(-s * rx + c * ry, -s * dx + c * dy, np.asarray(width, dtype=np.float64) / 2.0)
     enter = np.maximum(np.maximum(enter_u, enter_v), 0.0)
     leave = np.minimum(leave_u, leave_v)
     return np.where(enter <= leave, enter, np.inf)
