@@ -33,6 +33,13 @@ def test_wilson_interval_matches_the_hand_computation() -> None:
     assert sweep_report.wilson(0, 0) == (0.0, 1.0)
 
 
+def test_wilson_interval_holds_the_rate_exactly_at_the_ends() -> None:
+    # Rounding once put 1 - 1e-16 as the top of 10 of 10, and the plot's error bar went negative.
+    for runs in range(1, 61):
+        assert sweep_report.wilson(0, runs)[0] == 0.0
+        assert sweep_report.wilson(runs, runs)[1] == 1.0
+
+
 def _run(ok: bool, t: float | None, collisions: int, error: float, bound: float | None) -> dict:
     summary = {"sorted": ok, "converged": t is not None, "convergence_time": t}
     return {"summary": {**summary, "collisions": collisions, "position_set_error": error}, "bound": bound}

@@ -30,7 +30,9 @@ def wilson(successes: int, runs: int, z: float = Z95) -> tuple[float, float]:
     denominator = 1 + z * z / runs
     centre = (p + z * z / (2 * runs)) / denominator
     half = z / denominator * math.sqrt(p * (1 - p) / runs + z * z / (4 * runs * runs))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    low = 0.0 if successes == 0 else max(0.0, centre - half)  # exact at the ends: rounding must not exclude p
+    high = 1.0 if successes == runs else min(1.0, centre + half)
+    return low, high
 
 
 def _median(values: Sequence[float]) -> float | None:
