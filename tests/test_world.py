@@ -7,10 +7,12 @@ import math
 from typing import Any
 
 import numpy as np
+import pymunk
 import pytest
 
 from agents.wire import Command, Fiducial, LaserScan, Observation
 from world import geometry
+from world.bodies import BodyTable
 from world.scenario import Scenario, from_dict
 from world.world import World
 
@@ -451,3 +453,51 @@ def test_starting_poses() -> None:
     assert all(r.y == scenario.y0 + scenario.initial_offset for r in robots)
     assert [r.heading for r in robots] == pytest.approx([math.pi / 2, 0.0, -math.pi / 4])
     assert all(r.speed == 0.0 and r.active for r in robots)
+
+
+def crowd_run(scenario: Scenario, bulk_drive: bool, ticks: int = 40) -> list[Any]:
+    """A crowd driven by random commands (lateral ones too), robot 3 inactive for ticks 10-19: every state."""
+    world = World(scenario, bulk_drive=bulk_drive)
+    rng = np.random.default_rng(7)
+    states: list[Any] = [world.state()]
+    for k in range(ticks):
+        if k in (10, 20):
+            world.set_active(3, k == 20)
+        linear, lateral, angular = rng.uniform(-1.5, 1.5, (3, len(world.robot_ids))).tolist()
+        commands = {
+            rid: Command(rid, k, linear=linear[j], lateral=lateral[j], angular=angular[j])
+            for j, rid in enumerate(world.robot_ids)
+        }
+        states.append(world.step(commands))
+    states.append((world.collisions, world.closest_approach, world.observe()))
+    return states
+
+
+@pytest.mark.parametrize("drive", ["unicycle", "holonomic"])
+def test_bulk_drive_is_the_callback_drive(drive: str) -> None:
+    """Bulk writes for robots touching nobody, callbacks for robots in contact (world/world.py's docstring):
+    float for float what a callback on every body gives, through contacts and an inactive robot's return."""
+    xs = [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]
+    scenario = make(xs, [0.0, 180.0, 0.0, 180.0, 90.0, -90.0, 45.0, 200.0], seed=4, controller={"drive": drive})
+    bulk, callbacks = crowd_run(scenario, bulk_drive=True), crowd_run(scenario, bulk_drive=False)
+    assert bulk == callbacks
+    assert bulk[-1][0] >= 5  # the crowd did collide
+
+
+def test_body_table_rows_follow_the_given_order_not_pymunks() -> None:
+    """pymunk.batch walks bodies in the space's order; the table reads and writes them in the order it was given."""
+    space = pymunk.Space()
+    bodies = [pymunk.Body(1.0, 1.0) for _ in range(4)]
+    for k, body in enumerate(bodies):
+        body.position = (float(k), 10.0 * k)
+        body.angle = 0.5 * k
+    for body in reversed(bodies):
+        space.add(body, pymunk.Circle(body, 0.1))
+    table = BodyTable(space, bodies)
+    assert table.read()[:, :3].tolist() == [[float(k), 10.0 * k, 0.5 * k] for k in range(4)]
+    table.write_velocities(np.array([[k, -k, 0.1 * k] for k in range(4)], dtype=np.float64))
+    assert [(*b.velocity, b.angular_velocity) for b in bodies] == [(k, -k, 0.1 * k) for k in range(4)]
+    assert table.read()[:, 3:].tolist() == [[k, -k, 0.1 * k] for k in range(4)]
+    space.add(pymunk.Body(1.0, 1.0))
+    with pytest.raises(RuntimeError, match="5 bodies"):
+        table.reorder()

@@ -8,19 +8,30 @@
 3. sensors: the observations for the new tick, computed from the true poses (`world.sensors`);
 4. ground truth: the `WorldState` of the new tick.
 
-How the drive reaches pymunk. Every robot body carries a velocity callback that, at every sub-step, sets its
-velocity to the commanded one from its current heading (unicycle: linear * (cos h, sin h); holonomic:
-R(h) (linear, lateral)) and its angular velocity to the commanded turn rate. Pymunk calls that callback after
-it has moved the bodies and found the contacts, and before its contact solver runs, so the solver then
-removes any approach velocity into a contact and the next sub-step moves the bodies by the solved velocity:
-the drive is re-imposed every sub-step and the only sideways velocity is what a contact causes during that
-sub-step. (Setting body.velocity from outside before each `space.step` would move the bodies by the raw
-command before the solver sees it, and head-on robots would sink tens of centimetres into each other.)
-At the start of a tick a robot that touches nobody also gets its new velocity set directly, so the new
-command acts from the first sub-step: with no contacts (and so in the ideal profile, where contacts are off)
-each sub-step moves a robot by exactly v * dt, pymunk's integrator without forces or damping being
-p += v * dt. A robot in contact starts the tick with its last solved velocity and takes up the new command
-one sub-step later.
+How the drive reaches pymunk. A robot's velocity is its command from its current heading (unicycle: linear *
+(cos h, sin h); holonomic: R(h) (linear, lateral)) and its angular velocity the commanded turn rate, imposed at
+every sub-step. Pymunk's sub-step first moves every body by its velocity (p += v * dt, h += omega * dt: no
+forces, no damping), then finds the contacts, then integrates velocities (a body's velocity callback) and runs
+its contact solver, which removes any approach velocity into a contact.
+
+- A robot that touches nobody is driven in bulk (`world.bodies`): before every sub-step, and once after the
+  last, World reads every body's heading and writes that robot's velocity, all bodies in one pymunk.batch call
+  each. Its move in the next sub-step is then exactly v(h) * dt, and with no contact the solver leaves the
+  velocity alone, so this is what a callback run in the previous sub-step would have left there.
+- A robot in contact is driven by a velocity callback on its body, attached when its first contact begins
+  and removed when its last one separates (pymunk calls begin and separate during the sub-step, before it
+  integrates velocities, so the callback already runs in the sub-step whose contact attached it). The
+  callback sets the commanded velocity from the heading just reached, and then the solver acts on it: the
+  drive is re-imposed every sub-step and the only sideways velocity is what a contact causes during that
+  sub-step, and the bulk write leaves such a robot's solved velocity as it is. (Setting every velocity from
+  outside before each `space.step` would move a robot in contact by the raw command before the solver sees
+  it, and head-on robots would sink tens of centimetres into each other.)
+
+So a new command acts from the first sub-step on a robot that touches nobody; with no contacts (and so
+always in the ideal profile, where contacts are off) each sub-step moves a robot by exactly v * dt. A robot in
+contact starts the tick with its last solved velocity and takes up the new command one sub-step later.
+`World(..., bulk_drive=False)` keeps a callback on every body instead, as before the bulk drive: the same
+physics to the last bit (tests/test_world.py compares them), kept as the oracle and the benchmark's baseline.
 
 Contacts. The collision shapes are the body boxes with a 5 mm rounded skin (pymunk's polygon radius), and
 pymunk may leave 1 mm of overlap (collision slop). Contacts are found after bodies move, so two boxes can
@@ -45,6 +56,7 @@ import pymunk
 
 from agents.wire import Command, Observation, RobotTruth, WorldState
 from world import geometry
+from world.bodies import ANGLE, OMEGA, VELOCITY, VX, VY, BodyTable, X, Y
 from world.scenario import Scenario
 from world.sensors import DenseSensors, Sensors
 
@@ -60,10 +72,13 @@ class World:
 
     Robots start at (spec.x, scenario.y0 + scenario.initial_offset), heading spec.heading. `observe()` gives
     the observations of the current tick, `step(commands)` advances one tick and returns the new ground truth.
-    `sensors` is the sensor model (`world.sensors`: the spatial-index one, or the dense oracle).
+    `sensors` is the sensor model (`world.sensors`: the spatial-index one, or the dense oracle); `bulk_drive`
+    False drives every body through its velocity callback (the module docstring), the bulk drive's oracle.
     """
 
-    def __init__(self, scenario: Scenario, sensors: type[Sensors | DenseSensors] = Sensors) -> None:
+    def __init__(
+        self, scenario: Scenario, sensors: type[Sensors | DenseSensors] = Sensors, *, bulk_drive: bool = True
+    ) -> None:
         self._scenario = scenario
         profile = scenario.profile
         self._world = profile.world
@@ -77,47 +92,55 @@ class World:
         n = len(self._ids)
         self._n = n
         self._holonomic = profile.controller.drive == "holonomic"
+        self._bulk_drive = bulk_drive
 
         self._tick = 0
         self._collisions = 0
         self._closest = math.inf
-        # The commanded velocity of each robot in its body frame, read by the pymunk velocity callbacks.
+        # The commanded velocity of each robot in its body frame: the lists for the velocity callbacks, the
+        # array (linear, lateral, angular rows) for the bulk drive.
         self._linear = [0.0] * n
         self._lateral = [0.0] * n
         self._angular = [0.0] * n
+        self._command = np.zeros((3, n))
         self._active = [True] * n
-        self._touching = [0] * n
+        self._touching = np.zeros(n, dtype=np.int64)  # contacts each robot is in now
 
-        space = pymunk.Space()
+        self._space = space = pymunk.Space()
         space.iterations = SOLVER_ITERATIONS
         space.collision_slop = COLLISION_SLOP
         space.collision_bias = COLLISION_BIAS
-        self._space = space
-        length, width, mass = self._body.length, self._body.width, self._body.mass
-        self._moment = pymunk.moment_for_box(mass, (length, width))
-        self._bodies: list[pymunk.Body] = []
+        self._moment = pymunk.moment_for_box(self._body.mass, (self._body.length, self._body.width))
+        self._callbacks = [self._velocity_callback(k) for k in range(n)]
         self._shape_index: dict[pymunk.Shape, int] = {}
         y_start = scenario.y0 + scenario.initial_offset
-        for k, spec in enumerate(specs):
-            body = pymunk.Body(mass, self._moment)
-            body.position = (spec.x, y_start)
-            body.angle = spec.heading
-            body.velocity_func = self._velocity_callback(k)
-            shape = pymunk.Poly.create_box(body, (length, width), radius=CONTACT_SKIN)
-            shape.friction = 0.0
-            shape.elasticity = 0.0
-            shape.collision_type = ROBOT_COLLISION_TYPE
-            if not self._world.collisions:
-                shape.filter = pymunk.ShapeFilter(group=1)  # shapes in one group never collide
-            space.add(body, shape)
-            self._bodies.append(body)
-            self._shape_index[shape] = k
+        self._bodies = [self._add_body(k, spec.x, y_start, spec.heading) for k, spec in enumerate(specs)]
         space.on_collision(ROBOT_COLLISION_TYPE, ROBOT_COLLISION_TYPE, begin=self._on_begin, separate=self._on_separate)
 
+        self._table = BodyTable(space, self._bodies)
         self._sensor_model = sensors(self._sensors, self._body, self._ids, scenario.seed)
 
-        self._observations = self._sense()
-        self._state = self._truth()
+        table = self._table.read()
+        self._observations = self._sense(table)
+        self._state = self._truth(table)
+
+    def _add_body(self, k: int, x: float, y: float, heading: float) -> pymunk.Body:
+        """Robot k's body and collision box, added to the space."""
+        length, width = self._body.length, self._body.width
+        body = pymunk.Body(self._body.mass, self._moment)
+        body.position = (x, y)
+        body.angle = heading
+        if not self._bulk_drive:
+            body.velocity_func = self._callbacks[k]
+        shape = pymunk.Poly.create_box(body, (length, width), radius=CONTACT_SKIN)
+        shape.friction = 0.0
+        shape.elasticity = 0.0
+        shape.collision_type = ROBOT_COLLISION_TYPE
+        if not self._world.collisions:
+            shape.filter = pymunk.ShapeFilter(group=1)  # shapes in one group never collide
+        self._space.add(body, shape)
+        self._shape_index[shape] = k
+        return body
 
     # ---------------------------------------------------------------- public API
 
@@ -177,18 +200,23 @@ class World:
             body.body_type = pymunk.Body.KINEMATIC
         body.velocity = (0.0, 0.0)
         body.angular_velocity = 0.0
-        self._state = self._truth()
+        self._table.reorder()
+        self._state = self._truth(self._table.read())
 
     def step(self, commands: Mapping[int, Command]) -> WorldState:
         """Advance one tick: apply `commands` (by robot id; the key names the robot), run the physics,
         compute the next observations and return the new ground truth."""
         self._apply(commands)
         dt = self._world.tick / self._world.substeps
+        self._drive()
         for _ in range(self._world.substeps):
             self._space.step(dt)
+            if self._bulk_drive:
+                self._drive()
         self._tick += 1
-        self._observations = self._sense()
-        self._state = self._truth()
+        table = self._table.read()
+        self._observations = self._sense(table)
+        self._state = self._truth(table)
         return self._state
 
     # ---------------------------------------------------------------- phase 1: commands
@@ -221,13 +249,20 @@ class World:
                 forward, left = min(max(float(command.linear), -max_speed), max_speed), 0.0
             linear[k], lateral[k], angular[k] = forward, left, turn
         self._linear[:], self._lateral[:], self._angular[:] = linear, lateral, angular
-        for k, body in enumerate(self._bodies):
-            if self._active[k] and self._touching[k] == 0:
-                cos, sin = math.cos(body.angle), math.sin(body.angle)
-                body.velocity = (linear[k] * cos - lateral[k] * sin, linear[k] * sin + lateral[k] * cos)
-                body.angular_velocity = angular[k]
+        self._command = np.array((linear, lateral, angular), dtype=np.float64)
 
-    # ---------------------------------------------------------------- phase 2: physics callbacks
+    # ---------------------------------------------------------------- phase 2: physics
+
+    def _drive(self) -> None:
+        """Set every robot that touches nobody to its commanded velocity from its current heading, in one
+        write; a robot in contact keeps the velocity the solver left it (its callback drives it)."""
+        table = self._table.read()
+        cos, sin = np.cos(table[:, ANGLE]), np.sin(table[:, ANGLE])
+        linear, lateral, angular = self._command
+        velocities = np.column_stack((linear * cos - lateral * sin, linear * sin + lateral * cos, angular))
+        touching = np.flatnonzero(self._touching)
+        velocities[touching] = table[touching, VELOCITY]
+        self._table.write_velocities(velocities)
 
     def _velocity_callback(self, k: int) -> Callable[[pymunk.Body, object, float, float], None]:
         linear, lateral, angular = self._linear, self._lateral, self._angular
@@ -246,44 +281,32 @@ class World:
             k = self._shape_index.get(shape)
             if k is not None:
                 self._touching[k] += 1
+                if self._bulk_drive and self._touching[k] == 1:
+                    self._bodies[k].velocity_func = self._callbacks[k]
 
     def _on_separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
         for shape in arbiter.shapes:
             k = self._shape_index.get(shape)
-            if k is not None:
-                self._touching[k] = max(0, self._touching[k] - 1)
+            if k is not None and self._touching[k] > 0:
+                self._touching[k] -= 1
+                if self._bulk_drive and self._touching[k] == 0:
+                    self._bodies[k].velocity_func = pymunk.Body.update_velocity  # no forces: v stays
 
     # ---------------------------------------------------------------- phase 3: sensors
 
-    def _poses(self) -> tuple[np.ndarray, np.ndarray]:
-        positions = np.array([tuple(body.position) for body in self._bodies], dtype=np.float64).reshape(-1, 2)
-        headings = np.array([body.angle for body in self._bodies], dtype=np.float64)
-        return positions, headings
-
-    def _sense(self) -> dict[int, Observation]:
-        positions, headings = self._poses()
+    def _sense(self, table: np.ndarray) -> dict[int, Observation]:
+        positions, headings = np.ascontiguousarray(table[:, X : Y + 1]), np.ascontiguousarray(table[:, ANGLE])
         phase = self._sensor_model.observe(positions, headings, self._tick, self.t)
         self._closest = min(self._closest, phase.closest)
         return phase.observations
 
     # ---------------------------------------------------------------- phase 4: ground truth
 
-    def _truth(self) -> WorldState:
-        robots = []
-        for k, rid in enumerate(self._ids):
-            body = self._bodies[k]
-            px, py = body.position
-            vx, vy = body.velocity
-            robots.append(
-                RobotTruth(
-                    id=rid,
-                    x=px,
-                    y=py,
-                    heading=geometry.wrap_angle(body.angle),
-                    vx=vx,
-                    vy=vy,
-                    omega=body.angular_velocity,
-                    active=self._active[k],
-                )
-            )
-        return WorldState(tick=self._tick, t=self.t, robots=tuple(robots), collisions=self._collisions)
+    def _truth(self, table: np.ndarray) -> WorldState:
+        headings = geometry.wrap_angle(table[:, ANGLE]).tolist()
+        x, y, vx, vy, omega = (table[:, column].tolist() for column in (X, Y, VX, VY, OMEGA))
+        robots = tuple(
+            RobotTruth(id=rid, x=x[k], y=y[k], heading=headings[k], vx=vx[k], vy=vy[k], omega=omega[k], active=active)
+            for k, (rid, active) in enumerate(zip(self._ids, self._active, strict=True))
+        )
+        return WorldState(tick=self._tick, t=self.t, robots=robots, collisions=self._collisions)
