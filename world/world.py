@@ -230,26 +230,27 @@ class World:
             ) from None
 
     def _apply(self, commands: Mapping[int, Command]) -> None:
-        n = self._n
-        linear, lateral, angular = [0.0] * n, [0.0] * n, [0.0] * n
-        max_speed, max_turn = self._body.max_speed, self._body.max_turn_rate
         indexed = [(self._lookup(robot_id, "step"), command) for robot_id, command in commands.items()]
-        for k, command in indexed:
-            if not self._active[k]:
-                continue
-            if not command.is_finite():  # the server rejects these (counted) before they reach the world
-                raise ValueError(f"step: robot {self._ids[k]}'s command has a non-finite value: {command}")
-            turn = min(max(float(command.angular), -max_turn), max_turn)
-            if self._holonomic:
-                forward, left = float(command.linear), float(command.lateral)
-                speed = math.hypot(forward, left)
-                if speed > max_speed:
-                    forward, left = forward * max_speed / speed, left * max_speed / speed
-            else:
-                forward, left = min(max(float(command.linear), -max_speed), max_speed), 0.0
-            linear[k], lateral[k], angular[k] = forward, left, turn
-        self._linear[:], self._lateral[:], self._angular[:] = linear, lateral, angular
-        self._command = np.array((linear, lateral, angular), dtype=np.float64)
+        indexed = [(k, command) for k, command in indexed if self._active[k]]
+        values = np.array([(c.linear, c.lateral, c.angular) for _, c in indexed], dtype=np.float64).reshape(-1, 3)
+        finite = np.isfinite(values).all(axis=1)
+        if not finite.all():  # the server rejects these (counted) before they reach the world
+            k, command = indexed[int(np.argmin(finite))]
+            raise ValueError(f"step: robot {self._ids[k]}'s command has a non-finite value: {command}")
+        max_speed, max_turn = self._body.max_speed, self._body.max_turn_rate
+        forward, left, turn = values[:, 0].copy(), values[:, 1].copy(), np.clip(values[:, 2], -max_turn, max_turn)
+        if self._holonomic:
+            # math.hypot, as when this ran per command: np.hypot may differ from it by an ulp
+            speed = np.array([math.hypot(f, b) for f, b in zip(forward.tolist(), left.tolist(), strict=True)])
+            over = speed > max_speed
+            forward[over] = forward[over] * max_speed / speed[over]
+            left[over] = left[over] * max_speed / speed[over]
+        else:
+            forward, left = np.clip(forward, -max_speed, max_speed), np.zeros_like(forward)
+        command = np.zeros((3, self._n))
+        command[:, [k for k, _ in indexed]] = (forward, left, turn)
+        self._command = command
+        self._linear[:], self._lateral[:], self._angular[:] = command.tolist()
 
     # ---------------------------------------------------------------- phase 2: physics
 
