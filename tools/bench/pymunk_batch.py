@@ -7,10 +7,10 @@ Rows (each against its per-body baseline, measured in the same run):
   bodies against `get_space_bodies` into a reused Buffer, viewed as a numpy array;
 - read truth: positions, angles, velocities and angular velocities (the world's ground truth);
 - write velocities: every body's velocity and angular velocity (the world's start-of-tick drive);
-- physics tick: 10 sub-steps of `space.step` with a Python velocity callback on every body (how World drives
-  them) against the same sub-steps with no callbacks and velocities written in bulk before each sub-step (not
-  the same physics: World's docstring says why it drives through the callback; this row shows what the
-  callbacks cost).
+- physics tick: 10 sub-steps of `space.step` with a Python velocity callback on every body (how World drove
+  them before) against the same sub-steps with no callbacks and velocities written in bulk before each
+  sub-step (how World now drives the bodies that touch nobody: world/world.py's docstring; a whole World.step
+  with both drives is tools/bench/world_step.py).
 
 Bodies are Pioneer-sized boxes 1 m apart on a line, in contact with nobody, as the random scenario starts.
 Exit status: 0 measured, 2 bad arguments.
