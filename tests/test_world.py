@@ -12,7 +12,7 @@ import pytest
 
 from agents.wire import Command, Fiducial, LaserScan, Observation
 from world import geometry
-from world.bodies import BodyTable
+from world.bodies import ANGLE, VELOCITY, BodyTable, X, Y
 from world.scenario import Scenario, from_dict
 from world.world import World
 
@@ -494,10 +494,10 @@ def test_body_table_rows_follow_the_given_order_not_pymunks() -> None:
     for body in reversed(bodies):
         space.add(body, pymunk.Circle(body, 0.1))
     table = BodyTable(space, bodies)
-    assert table.read()[:, :3].tolist() == [[float(k), 10.0 * k, 0.5 * k] for k in range(4)]
+    assert table.read()[:, [X, Y, ANGLE]].tolist() == [[float(k), 10.0 * k, 0.5 * k] for k in range(4)]
     table.write_velocities(np.array([[k, -k, 0.1 * k] for k in range(4)], dtype=np.float64))
     assert [(*b.velocity, b.angular_velocity) for b in bodies] == [(k, -k, 0.1 * k) for k in range(4)]
-    assert table.read()[:, 3:].tolist() == [[k, -k, 0.1 * k] for k in range(4)]
+    assert table.read()[:, VELOCITY].tolist() == [[k, -k, 0.1 * k] for k in range(4)]
     space.add(pymunk.Body(1.0, 1.0))
     with pytest.raises(RuntimeError, match="5 bodies"):
         table.reorder()

@@ -18,14 +18,21 @@ Fields = batch.BodyFields
 _STATE = Fields.POSITION | Fields.ANGLE | Fields.VELOCITY | Fields.ANGULAR_VELOCITY
 _DRIVE = Fields.VELOCITY | Fields.ANGULAR_VELOCITY
 
-# The columns of `BodyTable.read()`; the velocity columns are the ones `write_velocities` takes, in order.
-X, Y, ANGLE, VX, VY, OMEGA = range(6)
-VELOCITY = slice(VX, OMEGA + 1)
-
 
 def _columns(layout: batch.Layout, fields: Sequence[Fields]) -> list[int]:
     """The element of a pymunk.batch record that holds each component of `fields`, in order."""
     return [layout[field][0] + c for field in fields for c in range(layout[field][1])]
+
+
+# The columns of `BodyTable.read()`, which are pymunk.batch's own (so a read is one copy, not a gather).
+_READ_LAYOUT = batch.get_body_layout(_STATE)
+X, Y, ANGLE, VX, VY, OMEGA = _columns(
+    _READ_LAYOUT, (Fields.POSITION, Fields.ANGLE, Fields.VELOCITY, Fields.ANGULAR_VELOCITY)
+)
+VELOCITY = slice(VX, OMEGA + 1)  # the columns `write_velocities` takes, in order
+_WRITE_COLUMNS = _columns(batch.get_body_layout(_DRIVE), (Fields.VELOCITY, Fields.ANGULAR_VELOCITY))
+if _WRITE_COLUMNS != [0, 1, 2] or (VY - VX, OMEGA - VX) != (1, 2):  # pymunk.batch is marked experimental
+    raise ImportError(f"world.bodies: pymunk {pymunk.version} packs batch records in an order it does not expect")
 
 
 class BodyTable:
@@ -35,14 +42,10 @@ class BodyTable:
         self._space = space
         self._bodies = tuple(bodies)
         n = len(self._bodies)
-        state = batch.get_body_layout(_STATE)
-        self._stride = state.float_stride
-        self._read_columns = _columns(state, (Fields.POSITION, Fields.ANGLE, Fields.VELOCITY, Fields.ANGULAR_VELOCITY))
+        self._stride = _READ_LAYOUT.float_stride
         self._read_buffer = batch.Buffer()
-        drive = batch.get_body_layout(_DRIVE)
-        self._write_columns = _columns(drive, (Fields.VELOCITY, Fields.ANGULAR_VELOCITY))
         # Exported to pymunk once and refilled in place: a Buffer keeps the storage it was given.
-        self._records = np.zeros((n, drive.float_stride))
+        self._records = np.zeros((n, 3))
         self._write_buffer = batch.Buffer()
         self._write_buffer.set_float_buf(self._records)
         self._native: np.ndarray | None = None
@@ -61,20 +64,19 @@ class BodyTable:
         self._native = None if np.array_equal(native, np.arange(len(native))) else native
 
     def read(self) -> np.ndarray:
-        """A new (n, 6) array: x, y, angle, vx, vy, omega of every body, row k for body k."""
+        """A new (n, 6) array of every body's pose and velocity (columns X, Y, ANGLE, VX, VY, OMEGA), row k for
+        body k."""
         buffer = self._read_buffer
         buffer.clear()
         batch.get_space_bodies(self._space, _STATE, buffer)
         records = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(-1, self._stride)
-        table = records[:, self._read_columns]  # a copy: pymunk reuses the buffer's memory
         if self._native is None:
-            return table
-        ordered = np.empty_like(table)
-        ordered[self._native] = table
+            return records.copy()  # pymunk reuses the buffer's memory
+        ordered = np.empty_like(records)
+        ordered[self._native] = records
         return ordered
 
     def write_velocities(self, velocities: np.ndarray) -> None:
         """Set every body's velocity and angular velocity from `velocities`, (n, 3): vx, vy, omega by row."""
-        rows = velocities if self._native is None else velocities[self._native]
-        self._records[:, self._write_columns] = rows
+        self._records[...] = velocities if self._native is None else velocities[self._native]
         batch.set_space_bodies(self._space, _DRIVE, self._write_buffer)

@@ -238,7 +238,11 @@ class World:
             k, command = indexed[int(np.argmin(finite))]
             raise ValueError(f"step: robot {self._ids[k]}'s command has a non-finite value: {command}")
         max_speed, max_turn = self._body.max_speed, self._body.max_turn_rate
-        forward, left, turn = values[:, 0].copy(), values[:, 1].copy(), np.clip(values[:, 2], -max_turn, max_turn)
+        forward, left, turn = (
+            values[:, 0].copy(),
+            values[:, 1].copy(),
+            np.minimum(np.maximum(values[:, 2], -max_turn), max_turn),
+        )
         if self._holonomic:
             # math.hypot, as when this ran per command: np.hypot may differ from it by an ulp
             speed = np.array([math.hypot(f, b) for f, b in zip(forward.tolist(), left.tolist(), strict=True)])
@@ -246,7 +250,7 @@ class World:
             forward[over] = forward[over] * max_speed / speed[over]
             left[over] = left[over] * max_speed / speed[over]
         else:
-            forward, left = np.clip(forward, -max_speed, max_speed), np.zeros_like(forward)
+            forward, left = np.minimum(np.maximum(forward, -max_speed), max_speed), np.zeros_like(forward)
         command = np.zeros((3, self._n))
         command[:, [k for k, _ in indexed]] = (forward, left, turn)
         self._command = command
@@ -260,7 +264,10 @@ class World:
         table = self._table.read()
         cos, sin = np.cos(table[:, ANGLE]), np.sin(table[:, ANGLE])
         linear, lateral, angular = self._command
-        velocities = np.column_stack((linear * cos - lateral * sin, linear * sin + lateral * cos, angular))
+        velocities = np.empty((self._n, 3))
+        velocities[:, 0] = linear * cos - lateral * sin
+        velocities[:, 1] = linear * sin + lateral * cos
+        velocities[:, 2] = angular
         touching = np.flatnonzero(self._touching)
         velocities[touching] = table[touching, VELOCITY]
         self._table.write_velocities(velocities)
