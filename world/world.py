@@ -30,8 +30,10 @@ its contact solver, which removes any approach velocity into a contact.
 So a new command acts from the first sub-step on a robot that touches nobody; with no contacts (and so
 always in the ideal profile, where contacts are off) each sub-step moves a robot by exactly v * dt. A robot in
 contact starts the tick with its last solved velocity and takes up the new command one sub-step later.
-`World(..., bulk_drive=False)` keeps a callback on every body instead, as before the bulk drive: the same
-physics to the last bit (tests/test_world.py compares them), kept as the oracle and the benchmark's baseline.
+`World(..., bulk_drive=False)` keeps a callback on every body instead, as before the bulk drive: the oracle
+and the benchmark's baseline (tools/bench/world_step.py). The two end on the same floats (tests/test_world.py
+compares them through contacts); the only room for a difference is numpy's cos and sin in the bulk path
+against math's in the callback, which agreed on 2 million random angles on the machine this was written on.
 
 Contacts. The collision shapes are the body boxes with a 5 mm rounded skin (pymunk's polygon radius), and
 pymunk may leave 1 mm of overlap (collision slop). Contacts are found after bodies move, so two boxes can
