@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import multiprocessing
 import subprocess
@@ -156,3 +157,12 @@ def test_summary_dict_is_the_json_and_reads_back() -> None:
     for broken, field in (({**data, "ticks": "5"}, "ticks"), ({k: v for k, v in data.items() if k != "seed"}, "seed")):
         with pytest.raises(ValueError, match=field):
             RunSummary.from_dict(broken)
+
+
+def test_a_non_finite_command_is_dropped_and_logged_not_a_crash():
+    # 100 ideal robots overflow the AB4 step at 5 ms (README, "Profiles"): at tick 61 a controller sends inf.
+    log = io.StringIO()
+    scenario = sc.load("random", robots=100, profile="ideal", seed=1, max_time=0.4)
+    report = simulate(scenario, log=log)
+    assert report.ticks == 80 and not report.converged
+    assert "fallin sim: dropped a non-finite command (1 so far)" in log.getvalue()

@@ -7,11 +7,13 @@ distributed run ends on exactly the floats of this one.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from typing import Any
 
 from agents import controllers
 from agents.wire import Command, Observation, WorldState
+from world.log import Log, Stream
 from world.loop import TickHook, TickLoop
 from world.monitor import RunSummary
 from world.scenario import Scenario
@@ -26,10 +28,14 @@ def simulate(
     observers: tuple[TickObserver, ...] = (),
     on_start: tuple[Callable[[WorldState], None], ...] = (),
     hooks: tuple[TickHook, ...] = (),
+    log: Stream = sys.stderr,
 ) -> RunSummary:
     """Run `scenario` to convergence or its max time and return the summary. `on_start` get the initial world
-    state, each observer every tick, and `hooks` every tick's state with the convergence monitor."""
+    state, each observer every tick, and `hooks` every tick's state with the convergence monitor. A non-finite
+    command (a controller that blew up) is dropped and logged, and that robot stands still for the tick, as the
+    world server treats one that arrives over zenoh, so a lockstep run still ends on this run's floats."""
     loop = TickLoop(scenario, hooks)
+    warn, dropped = Log("fallin sim", log), 0
     for hook in on_start:
         hook(loop.initial)
     params = scenario.profile.controller
@@ -39,7 +45,12 @@ def simulate(
         observations = loop.world.observe()
         commands = {}
         for robot_id, obs in observations.items():
-            commands[robot_id], memories[robot_id] = brain.step(obs, memories[robot_id], params)
+            command, memories[robot_id] = brain.step(obs, memories[robot_id], params)
+            if command.is_finite():
+                commands[robot_id] = command
+            else:
+                dropped += 1
+                warn.limited("non_finite", f"dropped a non-finite command ({dropped} so far): {command}")
         state = loop.step(commands)
         for observer in observers:
             observer(observations, commands, memories, state)
