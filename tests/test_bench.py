@@ -15,7 +15,6 @@ from tools.bench import suite
 from tools.procs import Child
 
 QUICK_BUDGET = 85.0  # s: `--quick` promises under a minute on 2 idle cores; CI's are shared
-OPTIONAL = {"sensors"}  # from another branch (tools.bench.sensors): may be missing from this tree
 
 
 def bench(*argv: str, timeout: float = QUICK_BUDGET) -> tuple[int, list[str], list[str]]:
@@ -41,10 +40,7 @@ def test_quick_json_has_every_section_with_positive_figures_or_reasons() -> None
     assert set(document["bounds"]) == set(suite.SECTIONS) and all(document["bounds"].values())
     for row in rows:
         assert row["figure"], row
-        if not row["available"]:
-            assert row["section"] in OPTIONAL, row  # the others run on any machine with fallin installed
-            assert isinstance(row["reason"], str) and row["reason"], row
-            continue
+        assert row["available"], row  # every section runs on any machine with fallin installed
         assert positive(row["value"]) and positive(row["baseline"]) and positive(row["ratio"]), row
         assert math.isclose(row["ratio"], row["value"] / row["baseline"]), row
         assert row["unit"] and row["baseline_is"], row

@@ -4,7 +4,7 @@
 
 For each layout and n it times one tick's observations (fiducials with range, field of view, occlusion and noise,
 and the laser, turned into Observation messages) from the lifelike profile (50 m fiducial range, 180-beam 8 m
-laser): the dense n x n computation of `World` (its `_sense`, on a World whose bodies are moved to the layout)
+laser): the dense n x n oracle (`world.sensors.DenseSensors`) on the layout's poses
 beside `world.indexed_sensors.sense` on the same poses; the ratio is dense / indexed. Memory is the peak
 that tracemalloc sees during one call. `same` checks that both give the same visible pairs and laser ranges.
 `arrays ms` is the indexed phase without building the Observation messages (numpy arrays out): the messages
@@ -38,7 +38,6 @@ import numpy as np
 from world import indexed_sensors, keyed_noise, spatial
 from world import scenario as scenarios
 from world.sensors import DenseSensors
-from world.world import World
 
 DEFAULT_SIZES = (10, 100, 256, 1000)
 DEFAULT_LAYOUTS = ("line", "spread")
@@ -53,15 +52,6 @@ def layout(kind: str, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     if kind == "spread":
         return np.c_[x + rng.normal(0, 0.2, n), rng.normal(0, 3.0, n)], rng.uniform(-math.pi, math.pi, n)
     raise ValueError(f"unknown layout {kind!r}: choose from {', '.join(DEFAULT_LAYOUTS)}")
-
-
-def dense_world(n: int, pos: np.ndarray, head: np.ndarray) -> World:
-    """A lifelike random-scenario World whose bodies stand at the given poses."""
-    world = World(scenarios.load("random", robots=n, seed=1), sensors=DenseSensors)
-    for body, (x, y), h in zip(world._bodies, pos.tolist(), head.tolist(), strict=True):
-        body.position = (x, y)
-        body.angle = h
-    return world
 
 
 def timed(calls: list[Callable[[], Any]], repeat: int) -> list[tuple[float, float, Any]]:
@@ -98,9 +88,13 @@ def same_readings(dense: dict, indexed: dict) -> bool:
 
 def measure_sensors(kind: str, n: int, repeat: int) -> dict[str, Any]:
     pos, head = layout(kind, n, seed=n)
-    world = dense_world(n, pos, head)
-    scenario = world.scenario
-    sensors, body, ids = scenario.profile.sensors, scenario.profile.body, world.robot_ids
+    scenario = scenarios.load("random", robots=n, seed=1)
+    sensors, body = scenario.profile.sensors, scenario.profile.body
+    ids = tuple(sorted(spec.id for spec in scenario.robots))
+    oracle = DenseSensors(sensors, body, ids, scenario.seed)
+
+    def dense() -> dict:
+        return oracle.observe(pos, head, 0, 0.0).observations
 
     def arrays() -> None:
         near = spatial.pairs_within(pos, sensors.fiducial_range)  # as sense() shares it
@@ -112,7 +106,7 @@ def measure_sensors(kind: str, n: int, repeat: int) -> dict[str, Any]:
         return indexed_sensors.sense(pos, head, ids, 0, 0.0, scenario.seed, sensors, body).observations
 
     (dense_best, dense_median, dense_obs), (arrays_best, _, _), (index_best, index_median, index_obs) = timed(
-        [world._sense, arrays, indexed], repeat
+        [dense, arrays, indexed], repeat
     )
     return {
         "layout": kind,
@@ -124,7 +118,7 @@ def measure_sensors(kind: str, n: int, repeat: int) -> dict[str, Any]:
         "indexed_ms": index_best * 1e3,
         "indexed_median_ms": index_median * 1e3,
         "speedup": dense_best / index_best,
-        "dense_peak_mb": peak_bytes(world._sense) / 1e6,
+        "dense_peak_mb": peak_bytes(dense) / 1e6,
         "indexed_peak_mb": peak_bytes(indexed) / 1e6,
         "same": same_readings(dense_obs, index_obs),
     }

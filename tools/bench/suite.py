@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import importlib.util
 import json
 import math
 import os
@@ -128,8 +127,6 @@ def world_rows(plan: Plan, ctx: Context) -> list[Row]:
 
 
 def sensors_rows(plan: Plan, ctx: Context) -> list[Row]:
-    if importlib.util.find_spec("tools.bench.sensors") is None:
-        raise SectionError("tools.bench.sensors is not in this tree (branch sensors)")
     argv = ["tools.bench.sensors", "--json", "--layouts", "spread", "--repeat", str(plan.sensors_repeat)]
     got = python_json([*argv, "--sizes", ",".join(map(str, plan.sensors_sizes))], 600, ctx.stop)
     return [
