@@ -122,7 +122,7 @@ class StandInWorld:
             session.liveliness().declare_token(keys.alive_world),
             session.declare_queryable(keys.world_claim, self._on_claim),
             session.declare_subscriber(keys.all, self._on_sample, allowed_origin=remote),
-            session.liveliness().declare_subscriber(f"{keys.prefix}/alive/**", self._on_alive, history=True),
+            session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),
         ]
 
     def close(self) -> None:
