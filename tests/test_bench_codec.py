@@ -33,7 +33,7 @@ def test_old_codec_is_timed_beside(tmp_path, capsys) -> None:
     assert codec.main(["--robots", "3", "--ticks", "1", "--samples", "2", "--old", str(other)]) == 0
     table = capsys.readouterr().out.splitlines()
     assert "old µs" in table[0] and "old/wire" in table[0]
-    assert len(table) == 5
+    assert set(table[1]) == {"-", " "} and len(table) == 6  # header, rule (terminal.table), four rows
 
 
 def test_bad_arguments(tmp_path, capsys) -> None:

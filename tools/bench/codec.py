@@ -25,6 +25,7 @@ from types import ModuleType
 from typing import Any
 
 from agents import controller, wire
+from tools.terminal import table
 from world import scenario as scenarios
 from world.world import World
 
@@ -104,10 +105,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     columns += [("wire_vs_json", "wire/json", "{:.2f}x")]
     if rows and "old_us" in rows[0]:
         columns += [("old_us", "old µs", "{:.1f}"), ("old_vs_wire", "old/wire", "{:.1f}x")]
-    cells = [[title for _, title, _ in columns]]
-    cells += [[fmt.format(row[key]) for key, _, fmt in columns] for row in rows]
-    widths = [max(len(line[i]) for line in cells) for i in range(len(columns))]
-    return "\n".join("  ".join(cell.rjust(width) for cell, width in zip(line, widths, strict=True)) for line in cells)
+    body = [[fmt.format(row[key]) for key, _, fmt in columns] for row in rows]
+    return table([title for _, title, _ in columns], body)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,6 +25,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
+from tools.terminal import table
 from world import scenario as scenarios
 
 SAMPLE_EVERY = 0.1
@@ -210,12 +211,7 @@ def format_table(result: dict) -> str:
                 f"{row['involuntary_per_tick']:.2f}",
             )
         )
-    widths = [max(len(cell) for cell in column) for column in zip(headers, *body, strict=True)]
-    lines = [
-        "  ".join(cell.rjust(width) for cell, width in zip(line, widths, strict=True)) for line in [headers, *body]
-    ]
-    lines.insert(1, "  ".join("-" * width for width in widths))
-    return "\n".join(lines)
+    return table(headers, body)
 
 
 def main(argv: list[str] | None = None) -> int:
