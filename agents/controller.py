@@ -19,6 +19,7 @@ where y'_up = y' + (vertical offset of r + 1) and dx_low = x_{r-1} - x_r, both m
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -236,11 +237,20 @@ def _nearest_in_front(obs: Observation, half_angle: float) -> tuple[float, float
     if not scan.ranges:
         raise ValueError("a laser scan without beams")
     start, step = scan.angle_min, scan.angle_increment
-    best, index = math.inf, 0
-    for i, value in enumerate(scan.ranges):
-        if value < best and abs(start + step * i) <= half_angle:
-            best, index = value, i
-    return best, start + step * index
+    lo, hi = _beams_within(start, step, len(scan.ranges), half_angle)
+    window = scan.ranges[lo:hi]
+    best = min(window, default=math.inf)
+    if not best < math.inf:  # nothing in range (or no beam in the window): the first beam's angle
+        return math.inf, start
+    return best, start + step * (lo + window.index(best))
+
+
+@functools.lru_cache(maxsize=8)
+def _beams_within(start: float, step: float, count: int, half_angle: float) -> tuple[int, int]:
+    """The run lo:hi of beams with |start + step i| <= half_angle: a run, since start + step i is monotonic in i
+    (in floats too). Every scan of a run has the same geometry, so this is computed once."""
+    inside = [i for i in range(count) if abs(start + step * i) <= half_angle]
+    return (inside[0], inside[-1] + 1) if inside else (0, 0)
 
 
 def keyed_uniform(seed: int, robot: int, draws: int, low: float, high: float) -> float:
