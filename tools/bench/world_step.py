@@ -65,7 +65,10 @@ class Driven:
         return commands
 
     def tick(self, timed: bool) -> None:
-        commands = self.commands()
+        self.tick_with(self.commands(), timed)
+
+    def tick_with(self, commands: dict[int, Command], timed: bool) -> None:
+        """Step the world with `commands`; if `timed`, keep the step's time and its sensor phase's."""
         start = time.perf_counter()
         self.world.step(commands)
         if timed:
