@@ -7,11 +7,14 @@ a half-diagonal of the segment). Three stages, each on the pairs still open:
 
 1. likely blockers: the bodies next to the far end in the near end's order of bearing (on a line of robots the
    one just before the far end settles the pair at once);
-2. long segments (4 m up to the range less a diagonal): from the end farther from a blocker, that blocker lies
-   within asin(reach / (d / 2 - reach)) of the segment's bearing, so each end looks only at that window of its
-   bearing-sorted neighbours;
-3. the rest (short segments, and segments so close to the range that a blocker may be out of the far end's
-   range): the bodies sorted by (column, cross coordinate) along the segment's major axis, one range per column.
+2. long steep segments (4 m up to the range less a diagonal, more than STEEP_SLOPE off both axes): from the end
+   farther from a blocker, that blocker lies within asin(reach / (d / 2 - reach)) of the segment's bearing, so
+   each end looks only at that window of its bearing-sorted neighbours;
+3. the rest (short segments, segments close to an axis, and segments so close to the range that a blocker may be
+   out of the far end's range): the bodies sorted by (column, cross coordinate) along the segment's major axis,
+   one range per column. Near an axis a column's range holds little more than the bodies on the segment, where on
+   a line of robots every robot down the line is in the segment's bearing window (stage 2 took twice as long
+   there: 41-55 against 29-35 ms at n = 1000, the same in 2-D crowds, `tools/bench/tick_profile.py`).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ ALL_BODIES_BELOW = 20_000  # (pair, body) tests below which the stages cost more
 STRIP_WIDTH = 3.0  # m, width of the columns of stage 3
 LONG_SEGMENT = 4.0  # m, shortest segment for stage 2 (needs d / 2 - reach > reach)
 TIE_BREAK_CAP = 1000.0  # m: the bearing keys carry min(dist, cap) * 1e-9 to break ties by distance
+STEEP_SLOPE = 0.25  # |minor| / |major| component of a segment above which stage 2 takes it
 ANGLE_SLACK = 2e-6  # rad, on stage 2's windows: more than the tie-break and the keys' rounding
 
 
@@ -217,7 +221,9 @@ def occluded(
     blocked = _likely_blockers(bodies, near, which, by, reach)
     still_open = np.flatnonzero(~blocked)
     d = near.dist[which[still_open]]
-    long = (d >= LONG_SEGMENT) & (d <= near.radius - 2 * reach)
+    dx, dy = np.abs(near.dx[which[still_open]]), np.abs(near.dy[which[still_open]])
+    steep = np.minimum(dx, dy) > STEEP_SLOPE * np.maximum(dx, dy)
+    long = (d >= LONG_SEGMENT) & (d <= near.radius - 2 * reach) & steep
     todo = still_open[long]
     seg, m = _window_candidates(near, which[todo], by, reach)
     seg = todo[seg]
