@@ -33,7 +33,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from tools.bench.world_step import Driven
+from tools.bench.world_step import Driven, add_run_arguments, run_sizes
 from tools.terminal import table
 from world import indexed_sensors, keyed_noise, occlusion, spatial
 from world import scenario as scenarios
@@ -133,17 +133,12 @@ def main(argv: list[str] | None = None) -> int:
         description=(__doc__ or "").strip(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--sizes", default="10,100,1000", help="robot counts (default %(default)s)")
-    parser.add_argument("--ticks", type=int, default=20, help="timed ticks per size (default %(default)s)")
-    parser.add_argument("--warmup", type=int, default=20, help="untimed ticks first (default %(default)s)")
+    add_run_arguments(parser, sizes="10,100,1000", ticks=20)
     parser.add_argument("--top", type=int, default=0, help="also print cProfile's K costliest functions")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    try:
-        sizes = [int(part) for part in args.sizes.split(",") if part.strip()]
-    except ValueError:
-        sizes = []
-    if not sizes or min(sizes) < 1 or args.ticks < 1 or args.warmup < 0 or args.top < 0:
+    sizes = run_sizes(args)
+    if sizes is None or args.top < 0:
         print("bench: --sizes needs robot counts >= 1, --ticks >= 1, --warmup >= 0, --top >= 0", file=sys.stderr)
         return 2
     profiler = cProfile.Profile() if args.top else None

@@ -125,23 +125,34 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return table(headers, body, left=2)
 
 
+def add_run_arguments(parser: argparse.ArgumentParser, sizes: str, ticks: int) -> None:
+    """--sizes, --ticks and --warmup, as every in-process world benchmark takes them."""
+    parser.add_argument("--sizes", default=sizes, help="robot counts (default %(default)s)")
+    parser.add_argument("--ticks", type=int, default=ticks, help="timed ticks per world (default %(default)s)")
+    parser.add_argument("--warmup", type=int, default=20, help="untimed ticks first (default %(default)s)")
+
+
+def run_sizes(args: argparse.Namespace) -> list[int] | None:
+    """The robot counts of --sizes, or None if they, --ticks or --warmup are unusable."""
+    try:
+        sizes = [int(part) for part in args.sizes.split(",") if part.strip()]
+    except ValueError:
+        return None
+    return sizes if sizes and min(sizes) >= 1 and args.ticks >= 1 and args.warmup >= 0 else None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m tools.bench.world_step",
         description=(__doc__ or "").strip(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--sizes", default="100,1000", help="robot counts (default %(default)s)")
-    parser.add_argument("--ticks", type=int, default=10, help="timed ticks per world (default %(default)s)")
-    parser.add_argument("--warmup", type=int, default=20, help="untimed ticks first (default %(default)s)")
+    add_run_arguments(parser, sizes="100,1000", ticks=10)
     parser.add_argument("--spacing", type=float, default=1.0, help="start-line spacing, m (default %(default)s)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    try:
-        sizes = [int(part) for part in args.sizes.split(",") if part.strip()]
-    except ValueError:
-        sizes = []
-    if not sizes or min(sizes) < 1 or args.ticks < 1 or args.warmup < 0 or not args.spacing > 0:
+    sizes = run_sizes(args)
+    if sizes is None or not args.spacing > 0:
         print("bench: --sizes needs robot counts >= 1, --ticks >= 1, --warmup >= 0, --spacing > 0", file=sys.stderr)
         return 2
     rows = [row for n in sizes for row in measure(n, args.ticks, args.warmup, args.spacing)]
