@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import secrets
 import signal
 import subprocess
 import sys
@@ -41,6 +40,7 @@ from agents.wire import (
     params_to_dict,
 )
 from tools.conformance_rules import BAD_TICK, RuleResult, Trace, bad_observations, judge
+from tools.procs import child_environment, speaker
 from tools.zenoh_args import (
     ENV_CONNECT,
     ENV_LISTEN,
@@ -79,13 +79,7 @@ class Options:
     exit_timeout: float = 5.0
 
 
-def say(text: str) -> None:
-    sys.stderr.write(f"fallin conformance: {text}\n")
-    sys.stderr.flush()
-
-
-def fresh_run() -> str:
-    return f"conformance-{os.getpid()}-{secrets.token_hex(3)}"
+say = speaker("conformance")
 
 
 class StandInWorld:
@@ -317,9 +311,7 @@ def robot_argv(command: Sequence[str], run: str, endpoint: str) -> list[str]:
 
 def spawn(command: Sequence[str], run: str, endpoint: str) -> subprocess.Popen:
     """The robot process, in a process group of its own; its stdout goes to our stderr (ours is the report)."""
-    drop = {ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG}
-    env = {key: value for key, value in os.environ.items() if key not in drop}
-    env.update({ENV_CONNECT: endpoint, ENV_RUN: run, "PYTHONUNBUFFERED": "1"})
+    env = child_environment(drop=(ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG), **{ENV_CONNECT: endpoint, ENV_RUN: run})
     argv = robot_argv(command, run, endpoint)
     try:
         return subprocess.Popen(

@@ -9,14 +9,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import secrets
 import signal
 import subprocess
 import sys
 import threading
 import time
 
-from tools.procs import READY, Child, child_environment
+from tools.procs import READY, Child, child_environment, speaker
 from tools.zenoh_args import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG, free_port
 from world import scenario as scenarios
 
@@ -33,14 +32,7 @@ BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 and the world's small matrices gain nothing from more."""
 
 
-def say(text: str) -> None:
-    """A line on stderr, in one write (the run's processes share the stream)."""
-    sys.stderr.write(f"fallin run: {text}\n")
-    sys.stderr.flush()
-
-
-def fresh_run_name() -> str:
-    return f"run-{os.getpid()}-{secrets.token_hex(4)}"
+say = speaker("run")
 
 
 class Orchestra:

@@ -16,12 +16,13 @@ import contextlib
 import ctypes
 import os
 import re
+import secrets
 import signal
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import IO, TextIO
 
 READY = re.compile(r"^(?:fallin [\w-]+: )?ready\b")
@@ -100,6 +101,22 @@ class Lines:
         with self.changed:
             self.changed.wait_for(lambda: self.ended, timeout)
             return list(self.lines)
+
+
+def speaker(command: str) -> Callable[[str], None]:
+    """`say(text)`: the line `fallin COMMAND: text` on stderr, in one write (the processes of a run often share
+    one stream)."""
+
+    def say(text: str) -> None:
+        sys.stderr.write(f"fallin {command}: {text}\n")
+        sys.stderr.flush()
+
+    return say
+
+
+def fresh_run_name(kind: str) -> str:
+    """A run name that no other run on this machine uses: `KIND-PID-RANDOM`."""
+    return f"{kind}-{os.getpid()}-{secrets.token_hex(4)}"
 
 
 def child_environment(drop: Sequence[str] = (), drop_prefix: str | None = None, **extra: str) -> dict[str, str]:

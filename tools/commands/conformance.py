@@ -22,7 +22,8 @@ import json
 import sys
 
 from agents.wire import WireError, check_run
-from tools.conformance import Options, StartError, check, fresh_run, say
+from tools.conformance import Options, StartError, check, say
+from tools.procs import fresh_run_name
 from tools.zenoh_args import ZenohConfigError, stop_on_signals
 
 
@@ -53,7 +54,7 @@ def _options(args: argparse.Namespace) -> Options:
     if args.port is not None and not 1 <= args.port <= 65535:
         raise ValueError(f"--port must be in [1, 65535], got {args.port}")
     return Options(
-        run=check_run(args.run) if args.run is not None else fresh_run(),
+        run=check_run(args.run) if args.run is not None else fresh_run_name("conformance"),
         profile=args.profile,
         port=args.port,
         timeout=args.timeout,

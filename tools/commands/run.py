@@ -23,8 +23,9 @@ import argparse
 
 from agents.wire import check_run
 from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
-from tools.orchestra import Orchestra, fresh_run_name, say
+from tools.orchestra import Orchestra, say
 from tools.outputs import check_outputs
+from tools.procs import fresh_run_name
 from tools.zenoh_args import stop_on_signals
 
 
@@ -45,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
-    name = check_run(args.run) if args.run is not None else fresh_run_name()
+    name = check_run(args.run) if args.run is not None else fresh_run_name("run")
     check_outputs(args.record, args.stats, force=args.force)  # before the router: nothing to stop or remove
     with stop_on_signals() as stop:
         orchestra = Orchestra(args, scenario, name, stop)
