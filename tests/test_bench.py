@@ -97,3 +97,17 @@ def test_a_missing_benchmark_is_a_row_with_its_reason() -> None:
     lines = suite.format_table(rows).splitlines()
     assert "not available" in lines[2] and "not in this tree" in lines[2]
     assert "0.50x" in lines[3] and "stdlib json" in lines[3]
+
+
+def test_each_benchmark_entry_point_reports_a_bad_zenoh_config_as_bad_input(tmp_path: Path) -> None:
+    """The zenoh processes of the benchmarks go through tools.errors.reported, as the commands do: one line naming
+    the file, exit status 2, no traceback."""
+    missing = str(tmp_path / "missing.json5")
+    for module, argv, prog in (
+        ("tools.bench.probes", ["subscriber"], "probes"),
+        ("tools.bench.record", ["publish"], "bench record"),
+        ("tools.bench.pingpong", ["--role", "pong"], "bench"),
+    ):
+        proc = Child(["-m", module, *argv, "--zenoh-config", missing], stderr="pipe")
+        assert proc.finish(30) == 2, (module, proc.err)
+        assert proc.err == [f"{prog}: cannot read zenoh config file {missing}: No such file or directory"], module

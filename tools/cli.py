@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 
-from tools.errors import exit_status
+from tools.errors import reported
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -69,20 +69,13 @@ def main(argv: list[str] | None = None) -> int:
     chosen = next((arg for arg in argv if not arg.startswith("-")), None)
     args = build_parser(chosen).parse_args(argv)
     try:
-        return int(args.handler(args))
+        return reported(f"fallin {args.command}", lambda: int(args.handler(args)))
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:
         # The reader went away (`fallin ... | head`): stop quietly, as the Python docs advise.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
-    except Exception as error:
-        status = exit_status(error)
-        if status is None:
-            raise
-        sys.stderr.write(f"fallin {args.command}: {error}\n")
-        sys.stderr.flush()
-        return status
 
 
 if __name__ == "__main__":

@@ -1,10 +1,14 @@
 """The errors a command raises and tools/cli.py turns into one line on stderr and an exit status.
 
-A command raises `BadInput` (exit status 2) or `Failed` (1) with a message a user can act on; cli.py also maps
-the libraries' own errors (`exit_status`), so that no command writes that translation again.
+A command raises `BadInput` (exit status 2) or `Failed` (1) with a message a user can act on; `reported` also maps
+the libraries' own errors (`exit_status`), for cli.py and the benchmarks' own entry points, so that no command
+writes that translation again.
 """
 
 from __future__ import annotations
+
+import sys
+from collections.abc import Callable
 
 
 class BadInput(Exception):
@@ -27,3 +31,17 @@ def exit_status(error: BaseException) -> int | None:
     if isinstance(error, Failed | ZenohOpenError):
         return 1
     return None
+
+
+def reported(prog: str, body: Callable[[], int]) -> int:
+    """`body()`'s exit status; an error that `exit_status` knows becomes the line `PROG: error` on stderr and its
+    status instead. Any other is a bug, and is raised."""
+    try:
+        return body()
+    except Exception as error:
+        status = exit_status(error)
+        if status is None:
+            raise
+        sys.stderr.write(f"{prog}: {error}\n")
+        sys.stderr.flush()
+        return status

@@ -32,11 +32,10 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from agents.wire import Keys, Relative
+from tools.errors import reported
 from tools.procs import Child
 from tools.terminal import table
 from tools.zenoh_args import (
-    ZenohConfigError,
-    ZenohOpenError,
     add_zenoh_arguments,
     free_port,
     open_session,
@@ -287,17 +286,10 @@ def run(args: argparse.Namespace) -> int:
         print("bench: --sizes needs integers >= 8, --count >= 1, --warmup >= 0", file=sys.stderr)
         return 2
     expresses = {"both": (False, True), "off": (False,), "on": (True,)}[args.express]
-    try:
-        if args.role == "pong":
-            return _pong(args)
-        if args.role == "ping":
-            return _ping(args, sizes, expresses)
-    except ZenohConfigError as error:
-        print(f"bench: {error}", file=sys.stderr)
-        return 2
-    except ZenohOpenError as error:
-        print(f"bench: {error}", file=sys.stderr)
-        return 1
+    if args.role == "pong":
+        return reported("bench", lambda: _pong(args))
+    if args.role == "ping":
+        return reported("bench", lambda: _ping(args, sizes, expresses))
     return _orchestrate(args)
 
 

@@ -28,7 +28,8 @@ import zenoh
 
 from agents import controller, wire
 from agents.wire import Command, Keys
-from tools.zenoh_args import ZenohConfigError, ZenohOpenError, add_zenoh_arguments, open_session, stop_on_signals
+from tools.errors import reported
+from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 from world import scenario as scenarios
 from world.world import World
 
@@ -140,17 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.robots <= wire.MAX_ROBOTS or args.ticks < 1:
         print(f"probes: --robots must be in 1..{wire.MAX_ROBOTS}, --ticks >= 1", file=sys.stderr)
         return 2
-    try:
-        if args.role == "loop":
-            print(json.dumps(loop(args.robots, args.ticks, args.seed)), flush=True)
-            return 0
-        return {"subscriber": subscriber, "loadgen": loadgen}[args.role](args)
-    except ZenohConfigError as exc:
-        print(f"probes: {exc}", file=sys.stderr)
-        return 2
-    except ZenohOpenError as exc:
-        print(f"probes: {exc}", file=sys.stderr)
-        return 1
+    if args.role == "loop":
+        print(json.dumps(loop(args.robots, args.ticks, args.seed)), flush=True)
+        return 0
+    return reported("probes", lambda: {"subscriber": subscriber, "loadgen": loadgen}[args.role](args))
 
 
 if __name__ == "__main__":

@@ -41,13 +41,12 @@ import zenoh
 from agents import wire
 from agents.wire import Command, Event, Fiducial, Keys, LaserScan, Observation, RobotTruth, Status, WorldState
 from tools.bench.pingpong import _wait_matching
+from tools.errors import reported
 from tools.mcap.reader import Recording
 from tools.mcap.writer import alive_topic, scene_topic
 from tools.procs import Child
 from tools.terminal import table
 from tools.zenoh_args import (
-    ZenohConfigError,
-    ZenohOpenError,
     add_zenoh_arguments,
     free_port,
     open_session,
@@ -338,16 +337,7 @@ def run(args: argparse.Namespace) -> int:
     if args.robots < 1 or args.robots > wire.MAX_ROBOTS or args.seconds <= 0 or args.ticks < 0:
         print("bench record: --robots must be in 1..1024, --seconds > 0, --ticks >= 0", file=sys.stderr)
         return 2
-    try:
-        if args.role == "publish":
-            return _publish(args)
-        return _orchestrate(args)
-    except (ZenohConfigError, wire.WireError) as exc:
-        print(f"bench record: {exc}", file=sys.stderr)
-        return 2
-    except ZenohOpenError as exc:
-        print(f"bench record: {exc}", file=sys.stderr)
-        return 1
+    return reported("bench record", lambda: _publish(args) if args.role == "publish" else _orchestrate(args))
 
 
 def main(argv: list[str] | None = None) -> int:
