@@ -13,6 +13,7 @@ from typing import Any
 
 from agents import controllers
 from agents.wire import Command, Observation, WorldState
+from tools.procs import fewer_gc_pauses
 from world.log import Log, Stream
 from world.loop import TickHook, TickLoop
 from world.monitor import RunSummary
@@ -34,6 +35,17 @@ def simulate(
     state, each observer every tick, and `hooks` every tick's state with the convergence monitor. A non-finite
     command (a controller that blew up) is dropped and logged, and that robot stands still for the tick, as the
     world server treats one that arrives over zenoh, so a lockstep run still ends on this run's floats."""
+    with fewer_gc_pauses():
+        return _simulate(scenario, observers, on_start, hooks, log)
+
+
+def _simulate(
+    scenario: Scenario,
+    observers: tuple[TickObserver, ...],
+    on_start: tuple[Callable[[WorldState], None], ...],
+    hooks: tuple[TickHook, ...],
+    log: Stream,
+) -> RunSummary:
     loop = TickLoop(scenario, hooks)
     warn, dropped = Log("fallin sim", log), 0
     for hook in on_start:

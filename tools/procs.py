@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import gc
 import os
 import re
 import secrets
@@ -22,7 +23,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import IO, TextIO
 
 READY = re.compile(r"^(?:fallin [\w-]+: )?ready\b")
@@ -101,6 +102,25 @@ class Lines:
         with self.changed:
             self.changed.wait_for(lambda: self.ended, timeout)
             return list(self.lines)
+
+
+GC_THRESHOLD = 100_000
+"""Tracked objects allocated (net) between two collections of the youngest generation; Python's default is 700."""
+
+
+@contextlib.contextmanager
+def fewer_gc_pauses() -> Iterator[None]:
+    """Python's cyclic garbage collector, made to run about once a tick rather than dozens of times, while a loop
+    that holds a world runs. A lifelike tick at n = 1000 allocates ~20,000 messages that live until the next tick,
+    so at the default threshold every tick ran ~28 young and some full collections, each of them walking every
+    live object: 15 of the sensor phase's 118 ms (`tools/bench/tick_profile.py`). The messages hold no cycles, so
+    the memory this leaves to a later collection is small. The previous thresholds come back on exit."""
+    previous = gc.get_threshold()
+    gc.set_threshold(GC_THRESHOLD, *previous[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*previous)
 
 
 def speaker(command: str) -> Callable[[str], None]:

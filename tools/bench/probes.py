@@ -29,6 +29,7 @@ import zenoh
 from agents import controller, wire
 from agents.wire import Command, Keys
 from tools.errors import reported
+from tools.procs import fewer_gc_pauses
 from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 from world import scenario as scenarios
 from world.world import World
@@ -41,15 +42,16 @@ def loop(robots: int, ticks: int, seed: int) -> dict[str, float]:
     params = scenario.profile.controller
     memories = {spec.id: controller.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
     world_s = controllers_s = 0.0
-    for _ in range(ticks):
-        started = time.perf_counter()
-        commands = {}
-        for robot_id, obs in world.observe().items():
-            commands[robot_id], memories[robot_id] = controller.step(obs, memories[robot_id], params)
-        stepped = time.perf_counter()
-        world.step(commands)
-        world_s += time.perf_counter() - stepped
-        controllers_s += stepped - started
+    with fewer_gc_pauses():  # as simulate runs
+        for _ in range(ticks):
+            started = time.perf_counter()
+            commands = {}
+            for robot_id, obs in world.observe().items():
+                commands[robot_id], memories[robot_id] = controller.step(obs, memories[robot_id], params)
+            stepped = time.perf_counter()
+            world.step(commands)
+            world_s += time.perf_counter() - stepped
+            controllers_s += stepped - started
     wall = world_s + controllers_s
     return {
         "n": robots,

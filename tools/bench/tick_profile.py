@@ -34,6 +34,7 @@ from collections.abc import Callable
 from typing import Any
 
 from tools.bench.world_step import Driven, add_run_arguments, run_sizes
+from tools.procs import fewer_gc_pauses
 from tools.terminal import table
 from world import indexed_sensors, keyed_noise, occlusion, spatial
 from world import scenario as scenarios
@@ -88,27 +89,36 @@ def measure(n: int, ticks: int, warmup: int, profiler: cProfile.Profile | None =
     originals = [(module, attr, getattr(module, attr)) for _, module, attr in WRAPPED]
     for (name, module, attr), (_, _, function) in zip(WRAPPED, originals, strict=True):
         setattr(module, attr, watch.wrap(name, function))
-    rows: list[dict[str, float]] = []
     try:
-        for k in range(warmup + ticks):
-            timed = k >= warmup
-            watch.spent = {}
-            if timed and profiler is not None:
-                profiler.enable()
-            start = time.perf_counter()
-            commands = run.commands()
-            controllers = time.perf_counter() - start
-            run.tick_with(commands, timed=True)
-            if timed and profiler is not None:
-                profiler.disable()
-            if timed:
-                rows.append(_phases(watch.spent, run.steps[-1], run.sensors[-1], controllers))
+        with fewer_gc_pauses():  # as simulate runs
+            rows = _timed_ticks(run, watch, ticks, warmup, profiler)
     finally:
         for module, attr, function in originals:
             setattr(module, attr, function)
     medians = {phase: statistics.median(row[phase] for row in rows) for phase in PHASES}
     tick = statistics.median(sum(row.values()) for row in rows)
     return {"n": n, "ticks": ticks, "tick_s": tick, "real_time": scenario.profile.world.tick / tick, **medians}
+
+
+def _timed_ticks(
+    run: Driven, watch: Stopwatch, ticks: int, warmup: int, profiler: cProfile.Profile | None
+) -> list[dict[str, float]]:
+    """`warmup` ticks, then `ticks` ticks whose phases are returned, one dict a tick."""
+    rows = []
+    for k in range(warmup + ticks):
+        timed = k >= warmup
+        watch.spent = {}
+        if timed and profiler is not None:
+            profiler.enable()
+        start = time.perf_counter()
+        commands = run.commands()
+        controllers = time.perf_counter() - start
+        run.tick_with(commands, timed=True)
+        if timed and profiler is not None:
+            profiler.disable()
+        if timed:
+            rows.append(_phases(watch.spent, run.steps[-1], run.sensors[-1], controllers))
+    return rows
 
 
 def format_table(results: list[dict[str, Any]]) -> str:

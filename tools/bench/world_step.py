@@ -29,6 +29,7 @@ from typing import Any
 
 from agents import controllers
 from agents.wire import Command
+from tools.procs import fewer_gc_pauses
 from tools.terminal import table
 from world import scenario as scenarios
 from world.scenario import Scenario
@@ -82,9 +83,10 @@ def measure(n: int, ticks: int, warmup: int, spacing: float) -> list[dict[str, A
     data["random"] = {**data["random"], "spacing": spacing}
     scenario = scenarios.from_dict(data, robots=n, seed=1)
     runs = [Driven(scenario, bulk) for _, bulk in DRIVES]
-    for k in range(warmup + ticks):
-        for run in runs:
-            run.tick(timed=k >= warmup)
+    with fewer_gc_pauses():  # as simulate runs
+        for k in range(warmup + ticks):
+            for run in runs:
+                run.tick(timed=k >= warmup)
     same = runs[0].world.state() == runs[1].world.state()
     rows = []
     for (name, _), run in zip(DRIVES, runs, strict=True):

@@ -17,6 +17,7 @@ import sys
 from agents.wire import check_run
 from tools.options import add_run_arguments, add_scenario_arguments, scenario_from_args
 from tools.outputs import check_outputs, removed_on_failure
+from tools.procs import fewer_gc_pauses
 from tools.terminal import Progress, print_summary
 from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
 from world.server import ServerOptions, WorldServer, write_stats
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         deadman=args.deadman,
     )
     progress = Progress(scenario)  # the status line, and the server's log lines between its redraws
-    with stop_on_signals() as stop, open_session(args) as session:
+    with stop_on_signals() as stop, open_session(args) as session, fewer_gc_pauses():
         server = WorldServer(scenario, args.run, session, stop, options, log=progress, hooks=(progress,))
         try:
             status, report = server.serve()
