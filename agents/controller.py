@@ -1,7 +1,7 @@
 """The robot sorting controller of Section 4.2 (Fig. 3), as a pure function.
 
 `step(observation, memory, params) -> (command, memory)` is all a robot runs, in a unit test, in the
-in-process simulator and behind zenoh alike. Memory is a frozen dataclass: the paper's robots remember only
+in-process simulator and behind zenoh alike. Memory is a frozen struct: the paper's robots remember only
 their dispersal and avoidance timers and what they have learnt of their place in the queue, and so does this
 one (plus a counter that makes its random draws reproducible).
 
@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+
+from msgspec import Struct
+from msgspec.structs import replace
 
 from agents.draws import uniform
 from agents.multistep import adams_bashforth
@@ -41,9 +43,10 @@ LAST = "last"
 BETWEEN = "between"
 
 
-@dataclass(frozen=True)
-class Memory:
-    """What a robot keeps between observations."""
+class Memory(Struct, frozen=True):
+    """What a robot keeps between observations. A frozen msgspec Struct rather than a dataclass: a step replaces it
+    once or twice, and `msgspec.structs.replace` takes 0.3 µs where `dataclasses.replace` took 6.7, a third of
+    `step` (tools/bench/tick_profile.py, controllers)."""
 
     robot: int
     seed: int

@@ -34,7 +34,7 @@ def obs(robot=2, t=10.0, y=0.5, heading=0.0, fiducials=(), scan=None, tick=100) 
 
 
 def after_dispersal(robot: int = 2, **flags) -> ctl.Memory:
-    return replace(ctl.initial_memory(robot, seed=7), dispersal_until=0.0, **flags)
+    return evolve(ctl.initial_memory(robot, seed=7), dispersal_until=0.0, **flags)
 
 
 def test_roles_follow_what_has_been_seen():
