@@ -40,48 +40,36 @@ import math
 from dataclasses import dataclass, replace
 
 from agents import controller
+from agents import exchange_motion as motion
 from agents.controller import keyed_uniform, role_of, wrap
+from agents.exchange_motion import CLIMB, DESCEND, REST, REST_BAND, TRAVEL, WAIT
 from agents.params import ControllerParams
 from agents.wire import Command, Fiducial, Observation, Status
-
-REST, CLIMB, TRAVEL, WAIT, DESCEND = "rest", "climb", "travel", "wait", "descend"
 
 DECIDE_EVERY = 1.5  # s between decision instants, pairs of one parity at a time: long enough for a robot
 # that decided at one instant to be seen moving (its first turn drives it 0.2-0.3 m along x) at the next
 STILL_WINDOW = 4.0  # s a partner must be seen standing still in x before a swap (longer than any climb)
-STILL_TOLERANCE = 0.04  # m: largest change of the mean range over the window that counts as still
+STILL_TOLERANCE = 0.05  # m: largest spread of the range over the window that counts as still (noise: 0.03)
+RESTING_MARGIN = 0.3  # m: a neighbour seen this close to the band or beyond a lookout's edge may be at rest
 MIN_GAP = 0.3  # m: a pair closer than this is not judged out of order
 ANCHOR = 0.05  # m a robot may move along x and still count as standing still
-IN_SLOT = 0.1  # m: x error that counts as standing in the slot
-SLOT_DEADBAND = 0.02  # m: x error a resting robot leaves alone
-REST_BAND = 0.6  # m: resting heights are within this of the line
-LANE = 1.3  # m: the lanes, above (left-movers) and below (right-movers) the resting band
-CLIMB_SLANT, BACK_OFF = 0.25, 0.3  # a climb backs off along x at 0.25 of its speed, for at most 0.3 m
-LOOKOUT = 2.0  # m: the height, above or below the lanes, at which a robot looks for a hidden neighbour
-DESCENT_LEAD = 0.5  # m before the new slot at which a robot in its lane turns down into it
+IN_SLOT = 0.05  # m: x error that counts as standing in the slot
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
-UNDO_DISTANCE = 0.6  # m: a partner this close to my new slot has not left it yet
-WAIT_AT_MOST = 6.0  # s above the new slot before giving it back (a partner that swaps leaves within 3-6 s)
-DESCEND_AT_MOST = 8.0  # s
-WAIT_SWAY, WAIT_PERIOD = 0.4, 2.0  # m/s and s of the sway of a waiting robot (+-0.13 m)
-BLOCKED_BACK = 0.2  # m/s a blocked robot backs off for half a second every WAIT_PERIOD
-CORRIDOR = 0.35  # m: half-width of the path the laser keeps clear; climbing and descending robots give way
-LANE_CORRIDOR = 0.22  # m: the same in a lane, narrower, so that a lane never waits for a robot beside it
-STOP_AT = 0.45  # m of clear path in front at which a robot stops (its own half length + 0.23 m)
-SLOW_FROM = 1.5  # m of clear path below which it slows
-POSITION_GAIN = 1.5  # 1/s: speed per metre of error near a target
-BACK_UP_TO = 0.5  # m: a resting robot backs up for moves this short rather than turn round (blind)
-TURN_FIRST = math.radians(20.0)  # a resting robot turns on the spot until this close to its direction
+UNDO_DISTANCE = 0.6  # m along x from its column beyond which a partner has left it, at any height
+LEFT_COLUMN = 0.3  # m: the same for a partner seen in a lane
+LANES_HALF_SPAN = 0.55  # m: a neighbour this close to the middle of a side's two lanes is in a lane
+WAIT_AT_MOST = 6.0  # s before the new column before giving it back (a partner that swaps leaves within 3-6 s)
+DESCEND_AT_MOST = 10.0  # s
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 @dataclass(frozen=True)
 class View:
     """What a robot has seen of one neighbour since it came into sight: recent readings (x distance,
-    neighbour minus me, and range), and whether it was last seen still and in order."""
+    neighbour minus me, range, and the neighbour's y), and whether it was last seen still and in order."""
 
     since: float | None = None
-    readings: tuple[tuple[float, float, float], ...] = ()  # (t, dx, range), oldest first, within STILL_WINDOW
+    readings: tuple[tuple[float, float, float, float], ...] = ()  # (t, dx, range, y), oldest first
     settled: bool = False
     hidden_since: float | None = None
 
@@ -98,10 +86,12 @@ class Memory:
     x: float = 0.0  # odometry: x relative to the start
     slot: float = 0.0  # in the odometry frame
     old_slot: float = 0.0
+    column: float = 0.0  # the x a robot changing height holds
     rest_y: float | None = None
     phase: str = REST
     partner: int = 0
     lane_y: float = 0.0
+    undone: bool = False  # on its way back to the slot it gave up: no partner to wait for
     phase_since: float = 0.0
     settled_since: float | None = None  # standing still in the slot since
     anchor: float | None = None  # the x where it stands still
@@ -136,8 +126,8 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     lower, upper = obs.fiducial(memory.robot - 1), obs.fiducial(memory.robot + 1)
     memory = replace(
         memory,
-        lower=_look(memory.lower, lower, obs, memory, -1),
-        upper=_look(memory.upper, upper, obs, memory, +1),
+        lower=_look(memory.lower, lower, obs, -1),
+        upper=_look(memory.upper, upper, obs, +1),
         seen_lower=memory.seen_lower or lower is not None,
         seen_upper=memory.seen_upper or upper is not None,
         upper_exists=memory.upper_exists or any(f.id > memory.robot for f in obs.fiducials),
@@ -146,11 +136,11 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     if memory.phase == REST:
         memory = _decide(obs, memory, params)
     if memory.phase == REST:
-        memory = _hop(obs, memory, params)
+        memory = _hop(obs, memory)
     else:
         memory = _advance(obs, memory, params, memory.lower if memory.partner < memory.robot else memory.upper)
-    vx, vy, forward_only = _desired_velocity(obs, memory, params)
-    command = _drive(obs, memory, params, vx, vy, forward_only, turn_first=memory.phase == REST)
+    vx, vy = motion.desired_velocity(obs, memory, params)
+    command = motion.drive(obs, memory, params, vx, vy)
     return command, replace(memory, linear=command.linear, lateral=command.lateral)
 
 
@@ -177,7 +167,7 @@ def first_rest_height(robot: int) -> float:
     return REST_BAND * (2.0 * ((robot * GOLDEN) % 1.0) - 1.0)
 
 
-def _look(view: View, reading: Fiducial | None, obs: Observation, memory: Memory, side: int) -> View:
+def _look(view: View, reading: Fiducial | None, obs: Observation, side: int) -> View:
     """Update what is known of the neighbour on `side` (-1 lower, +1 upper) from this tick's reading."""
     if reading is None:
         hidden = view.hidden_since if view.hidden_since is not None else obs.t
@@ -185,34 +175,36 @@ def _look(view: View, reading: Fiducial | None, obs: Observation, memory: Memory
     angle = obs.heading + reading.bearing
     dx = reading.range * math.cos(angle)
     recent = tuple(r for r in view.readings if r[0] > obs.t - STILL_WINDOW - 1e-9)
-    readings = (*recent, (obs.t, dx, reading.range))
+    readings = (*recent, (obs.t, dx, reading.range, obs.y + reading.range * math.sin(angle)))
     since = view.since if view.since is not None else obs.t
     still = _still(readings, since, obs.t)
     settled = view.settled if still is None else still and dx * side > MIN_GAP
     return View(since=since, readings=readings, settled=settled, hidden_since=None)
 
 
-def _still(readings: tuple[tuple[float, float, float], ...], since: float, now: float) -> bool | None:
+def _still(readings: tuple[tuple[float, float, float, float], ...], since: float, now: float) -> bool | None:
     """Did the distance between the two stay put over the whole window? None while the window is not yet
-    full. Judged on the range, which both robots of a pair measure alike to +-1.5 cm (the bearing's
-    noise, 3 degrees, would make them disagree), so that the two come to the same answer."""
+    full. Judged on the spread of the range, which both robots of a pair measure alike to +-1.5 cm (the
+    bearing's noise, 3 degrees, would make them disagree), so that the two come to the same answer; the
+    spread, not a mean, so that a robot swaying or backing off and on counts as moving."""
     if now - since < STILL_WINDOW - 1e-9 or len(readings) < 3:
         return None
-    third = max(1, len(readings) // 3)
-    first, last = readings[:third], readings[-third:]
-    return abs(sum(r[2] for r in last) - sum(r[2] for r in first)) / third < STILL_TOLERANCE
+    ranges = [r[2] for r in readings]
+    return max(ranges) - min(ranges) < STILL_TOLERANCE
 
 
-def _mean_dx(view: View) -> float:
-    return sum(r[1] for r in view.readings) / len(view.readings)
+def resting_height(y: float, params: ControllerParams) -> bool:
+    """Could a robot seen at mean height `y` be at rest? Resting robots stand in the band or at a lookout;
+    one in a lane, or between, is on its way somewhere, even when traffic holds it still."""
+    offset = abs(y - params.y0)
+    return offset < REST_BAND + RESTING_MARGIN or offset > motion.LOOKOUT - RESTING_MARGIN
 
 
 def _settle(obs: Observation, memory: Memory) -> Memory:
     """Start or stop the clock of standing still in the slot, in x (a resting robot may change height). A
-    robot offers to swap once it has stood so for half a STILL_WINDOW, and its partner once it saw the x
-    distance between them unchanged for the whole window: so whoever passes the partner's test passes its
-    own, and the two agree. A robot on its way to another slot never keeps its x for a whole window (its
-    climbs and descents are shorter), so nobody picks a partner that is busy."""
+    robot offers to swap once it has stood so for half a STILL_WINDOW, and its partner once it saw the range
+    between them unchanged for the whole window: so whoever passes the partner's test passes its own, and
+    the two agree."""
     anchor = memory.anchor
     if memory.phase != REST or abs(memory.x - memory.slot) > IN_SLOT:
         return replace(memory, settled_since=None, anchor=None) if anchor is not None else memory
@@ -222,7 +214,8 @@ def _settle(obs: Observation, memory: Memory) -> Memory:
 
 
 def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
-    """At a decision instant, swap slots with this instant's partner if the two stand still out of order."""
+    """At a decision instant, swap slots with this instant's partner if the two stand still out of order,
+    the partner at a resting height."""
     instant = math.floor(obs.t / DECIDE_EVERY + 1e-6)
     if abs(obs.t - instant * DECIDE_EVERY) > 1e-6 or memory.settled_since is None:
         return memory
@@ -232,22 +225,26 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     view = memory.upper if side > 0 else memory.lower
     if view.since is None or not _still(view.readings, view.since, obs.t):
         return memory
-    dx = _mean_dx(view)
-    if dx * side >= -MIN_GAP:
+    count = len(view.readings)
+    dx = sum(r[1] for r in view.readings) / count
+    if dx * side >= -MIN_GAP or not resting_height(sum(r[3] for r in view.readings) / count, params):
         return memory
-    target = memory.x + dx
-    return _start(obs, memory, params, memory.robot + side, target, memory.slot)
+    moving_left = dx < 0.0
+    lane = motion.lane_y(params, memory.rest_y or 0.0, moving_left)
+    return replace(
+        memory,
+        phase=CLIMB,
+        partner=memory.robot + side,
+        slot=memory.x + dx,
+        old_slot=memory.slot,
+        column=memory.x,
+        lane_y=lane,
+        undone=False,
+        phase_since=obs.t,
+    )
 
 
-def _start(
-    obs: Observation, memory: Memory, params: ControllerParams, partner: int, target: float, old: float
-) -> Memory:
-    moving_left = target < memory.x
-    lane_y = params.y0 + (LANE if moving_left else -LANE)
-    return replace(memory, phase=CLIMB, partner=partner, slot=target, old_slot=old, lane_y=lane_y, phase_since=obs.t)
-
-
-def _hop(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
+def _hop(obs: Observation, memory: Memory) -> Memory:
     """Move to another resting height when a neighbour that must still be seen has been hidden too long."""
     needs = ((memory.robot > 1, memory.lower), (memory.upper_exists, memory.upper))
     for exists, view in needs:
@@ -256,7 +253,7 @@ def _hop(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
             choice = keyed_uniform(memory.seed, memory.robot, memory.draws, -1.5, 1.5)
             # A third of the hops go to another height in the band, the rest to a lookout above or below the
             # lanes, from where the line of sight runs over everyone resting in the band.
-            rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(LOOKOUT, choice)
+            rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(motion.LOOKOUT, choice)
             lower = replace(memory.lower, hidden_since=obs.t) if memory.lower.hidden_since is not None else memory.lower
             upper = replace(memory.upper, hidden_since=obs.t) if memory.upper.hidden_since is not None else memory.upper
             return replace(memory, rest_y=rest_y, draws=memory.draws + 1, lower=lower, upper=upper)
@@ -264,142 +261,57 @@ def _hop(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
 
 
 def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner: View) -> Memory:
-    """The phases of a swap: climb to the lane, travel along it, wait above the new slot until the partner
-    has left it, descend into it."""
-    sign = 1.0 if memory.slot > memory.old_slot else -1.0
-    rest_y = params.y0 + memory.rest_y
-    phase = memory.phase
-    if phase == CLIMB and abs(obs.y - memory.lane_y) < 0.1:
-        phase = TRAVEL
-    if phase == TRAVEL and sign * (memory.slot - memory.x) <= DESCENT_LEAD:
-        phase = WAIT
+    """The phases of a swap: climb in the column to the lane, travel along it, wait short of the new column
+    until the partner has left it, descend into it. One change of phase a tick, so that the time in a phase
+    is counted from its own start."""
+    phase, elapsed = memory.phase, obs.t - memory.phase_since
+    lead = 0.0 if memory.undone else math.copysign(motion.WAIT_LEAD, memory.slot - memory.old_slot)
+    if phase == CLIMB and abs(obs.y - memory.lane_y) < motion.AT_HEIGHT:
+        return _enter(obs, memory, TRAVEL)
+    if phase == TRAVEL and abs(memory.slot - lead - memory.x) < motion.AT_HEIGHT:
+        return _enter(obs, memory, DESCEND if memory.undone else WAIT)
     if phase == WAIT:
-        verdict = _partner_verdict(memory, partner)
-        if verdict == "undo" or (verdict == "wait" and obs.t - memory.phase_since > WAIT_AT_MOST):
-            return _undo(obs, memory)  # it stays in the slot I came for, or went elsewhere: no swap with me
-        if verdict == "go":
-            phase = DESCEND
-    if phase == DESCEND and obs.t - memory.phase_since > DESCEND_AT_MOST:
-        return _undo(obs, memory)  # something (hidden) sits in the slot and will not leave
-    if phase == DESCEND and abs(memory.x - memory.slot) < 2 * IN_SLOT and abs(obs.y - rest_y) < 0.1:
-        phase = REST  # which lines the robot up along x and closes the last centimetres
-    if phase != memory.phase:
-        memory = replace(memory, phase=phase, phase_since=obs.t)
+        verdict = _partner_verdict(memory, partner, params)
+        if verdict == "undo" or (verdict == "wait" and elapsed > WAIT_AT_MOST):
+            return _undo(obs, memory, params)  # it stays in the slot I came for, or went elsewhere
+        return _enter(obs, memory, DESCEND) if verdict == "go" else memory
+    if phase == DESCEND and elapsed > DESCEND_AT_MOST and not memory.undone:
+        return _undo(obs, memory, params)  # something (hidden) sits in the slot and will not leave
+    rest_y = params.y0 + (memory.rest_y or 0.0)
+    if phase == DESCEND and abs(memory.x - memory.slot) < 2 * IN_SLOT and abs(obs.y - rest_y) < motion.AT_HEIGHT:
+        return _enter(obs, memory, REST)  # which lines the robot up along x and closes the last centimetres
     return memory
 
 
-def _partner_verdict(memory: Memory, partner: View) -> str:
-    """Above the new slot: "wait" while the partner still stands in it, "go" once it has left for my old
-    slot (or cannot be seen), "undo" when it left for somewhere else (it is swapping with its other
-    neighbour, and took me for a robot at rest)."""
+def _enter(obs: Observation, memory: Memory, phase: str) -> Memory:
+    return replace(memory, phase=phase, phase_since=obs.t)
+
+
+def _partner_verdict(memory: Memory, partner: View, params: ControllerParams) -> str:
+    """Short of the new column: "go" once the partner has left it toward my old slot (or cannot be seen),
+    "undo" when it left the other way (it is swapping with its other neighbour, who is on its other side,
+    and took me for a robot at rest), "wait" while it is still in or next to its column."""
     if not partner.readings:
         return "go"
-    now_x = memory.x + partner.readings[-1][1]
-    then_x = memory.x + partner.readings[0][1]
-    if abs(now_x - memory.slot) < UNDO_DISTANCE:
-        return "wait"
-    closing = abs(then_x - memory.old_slot) - abs(now_x - memory.old_slot)
-    return "go" if closing > UNDO_DISTANCE / 2 or abs(now_x - memory.old_slot) < UNDO_DISTANCE else "undo"
+    recent = partner.readings[-5:]
+    toward = math.copysign(1.0, memory.old_slot - memory.slot)
+    moved = toward * (memory.x + sum(r[1] for r in recent) / len(recent) - memory.slot)
+    in_lane = abs(abs(sum(r[3] for r in recent) / len(recent) - params.y0) - (motion.INNER + motion.OUTER) / 2)
+    if moved > UNDO_DISTANCE or (moved > LEFT_COLUMN and in_lane < LANES_HALF_SPAN):
+        return "go"
+    return "undo" if moved < -LEFT_COLUMN else "wait"
 
 
-def _undo(obs: Observation, memory: Memory) -> Memory:
-    """The partner never left: take my old slot back (the set stays whole), along the lane I am in."""
-    return replace(memory, phase=TRAVEL, slot=memory.old_slot, old_slot=memory.slot, phase_since=obs.t)
-
-
-def _desired_velocity(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[float, float, bool]:
-    """World-frame velocity for the current phase, and whether the robot must drive forward, where its laser
-    looks (everything but the last centimetres along x in a slot)."""
-    vmax = params.max_speed
-    rest_y = params.y0 + (memory.rest_y or 0.0)
-    sign = 1.0 if memory.slot > memory.old_slot else -1.0
-    if memory.phase == REST:
-        ex = memory.slot - memory.x if abs(memory.slot - memory.x) > SLOT_DEADBAND else 0.0
-        ey = rest_y - obs.y if abs(rest_y - obs.y) > 0.1 else 0.0
-        return (*_capped(POSITION_GAIN * ex, POSITION_GAIN * ey, vmax), abs(ey) > BACK_UP_TO)
-    if memory.phase == CLIMB:
-        # Slant away from the new slot, up to BACK_OFF: the two of a pair part along x while they cross
-        # each other's height, and keep moving along x, which tells their other neighbours they are busy.
-        back = -sign * CLIMB_SLANT * vmax if sign * (memory.x - memory.old_slot) > -BACK_OFF else 0.0
-        return (*_capped(back, vmax if memory.lane_y > obs.y else -vmax, vmax), True)
-    if memory.phase == TRAVEL:
-        return (*_capped(sign * vmax, POSITION_GAIN * (memory.lane_y - obs.y), vmax), True)
-    if memory.phase == WAIT:
-        return 0.0, 0.0, True  # `_drive` sways it
-    ex, ey = memory.slot - memory.x, rest_y - obs.y
-    distance = math.hypot(ex, ey)
-    speed = min(vmax, POSITION_GAIN * distance)
-    return ex / distance * speed if distance else 0.0, ey / distance * speed if distance else 0.0, True
-
-
-def _capped(vx: float, vy: float, vmax: float) -> tuple[float, float]:
-    speed = math.hypot(vx, vy)
-    return (vx, vy) if speed <= vmax else (vx / speed * vmax, vy / speed * vmax)
-
-
-def _drive(
-    obs: Observation,
-    memory: Memory,
-    params: ControllerParams,
-    vx: float,
-    vy: float,
-    forward_only: bool,
-    turn_first: bool,
-) -> Command:
-    """Follow (vx, vy): holonomic robots directly; unicycles turn toward it (or its opposite, backing) and
-    drive at |v| cos(error), slowed by whatever the laser sees in their path. With `turn_first` a unicycle
-    turns on the spot while more than TURN_FIRST off, so that a move in y does not shift it in x."""
-    speed = math.hypot(vx, vy)
-    if memory.phase == WAIT and params.drive != "holonomic":
-        return Command(memory.robot, obs.tick, _sway(obs, memory), 0.0, 0.0)
-    if params.drive == "holonomic":
-        c, s = math.cos(obs.heading), math.sin(obs.heading)
-        return Command(memory.robot, obs.tick, c * vx + s * vy, -s * vx + c * vy, 0.0)
-    if speed == 0.0:
-        return Command(memory.robot, obs.tick, 0.0, 0.0, _turn_to_axis(obs.heading, params))
-    error = wrap(obs.heading - math.atan2(vy, vx))
-    if not forward_only and abs(error) > math.pi / 2:
-        error = wrap(error + math.pi)
-        linear = -speed * max(0.0, math.cos(error))
-    else:
-        linear = speed * max(0.0, math.cos(error))
-    if turn_first and abs(error) > TURN_FIRST:
-        linear = 0.0
-    if linear > 0.0 and params.collision_avoidance:
-        linear *= _clearance(obs, LANE_CORRIDOR if memory.phase == TRAVEL else CORRIDOR)
-        if linear == 0.0 and memory.phase != REST and (obs.t - memory.phase_since) % WAIT_PERIOD < 0.5:
-            linear = -BLOCKED_BACK  # blocked on its way: back off a little now and then, to be seen moving
-    angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))
-    return Command(memory.robot, obs.tick, linear, 0.0, angular)
-
-
-def _sway(obs: Observation, memory: Memory) -> float:
-    """Forward and back along the axis, +-0.13 m: what a robot waiting above its new slot does, so that its
-    neighbours see it moving (they judge a partner by the range to it staying put)."""
-    return WAIT_SWAY * math.cos(2.0 * math.pi * (obs.t - memory.phase_since) / WAIT_PERIOD)
-
-
-def _turn_to_axis(heading: float, params: ControllerParams) -> float:
-    """At rest a robot lines its axis up with x, so that a swap starts by moving along x at once."""
-    error = wrap(2.0 * heading) / 2.0  # to the nearest of 0 and pi
-    if abs(error) < math.radians(2.0):
-        return 0.0
-    return max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))
-
-
-def _clearance(obs: Observation, corridor: float) -> float:
-    """1 with a clear path ahead, falling to 0 at STOP_AT: the laser beams that hit within the robot's
-    corridor (`corridor` either side of its axis), by their distance ahead."""
-    if obs.laser is None:
-        return 1.0
-    scan = obs.laser
-    nearest = math.inf
-    for i, value in enumerate(scan.ranges):
-        if math.isfinite(value):
-            angle = scan.angle_min + scan.angle_increment * i
-            ahead = value * math.cos(angle)
-            if ahead > 0.0 and abs(value * math.sin(angle)) < corridor:
-                nearest = min(nearest, ahead)
-    if nearest == math.inf:
-        return 1.0
-    return min(max((nearest - STOP_AT) / (SLOW_FROM - STOP_AT), 0.0), 1.0)
+def _undo(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
+    """The partner never left: take my old slot back (the set stays whole), by the other lane of my side,
+    which runs the other way, without crossing the band."""
+    return replace(
+        memory,
+        phase=CLIMB,
+        slot=memory.old_slot,
+        old_slot=memory.slot,
+        column=memory.x,
+        lane_y=motion.other_lane(params, memory.lane_y),
+        undone=True,
+        phase_since=obs.t,
+    )

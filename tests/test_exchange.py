@@ -11,8 +11,9 @@ from dataclasses import replace
 import pytest
 
 from agents import exchange as ex
+from agents import exchange_motion as motion
 from agents.params import ControllerParams
-from agents.wire import Fiducial, Observation
+from agents.wire import Fiducial, LaserScan, Observation
 from tools.inprocess import simulate
 from world import scenario as sc
 
@@ -35,12 +36,12 @@ def settled(robot: int) -> ex.Memory:
     return memory
 
 
-def watch(memory: ex.Memory, robot: int, partner: int, dx: float, until: float, moving: float = 0.0):
-    """Feed observations every 0.1 s up to `until`, the partner at dx (drifting at `moving` m/s)."""
+def watch(memory: ex.Memory, robot: int, partner: int, dx: float, until: float, moving: float = 0.0, dy: float = 0.3):
+    """Feed observations every 0.1 s up to `until`, the partner at (dx, dy) (drifting at `moving` m/s)."""
     command = None
     for k in range(1, round(until * 10) + 1):
         t = k / 10
-        seen = reading(partner, dx + moving * t, 0.3)
+        seen = reading(partner, dx + moving * t, dy - ex.first_rest_height(robot))
         command, memory = ex.step(obs(robot, t, [seen], y=ex.first_rest_height(robot)), memory, PARAMS)
     return command, memory
 
@@ -55,16 +56,28 @@ def test_odometry_integrates_the_commands_along_the_arc() -> None:
 
 
 def test_a_pair_out_of_order_swaps_slots_at_the_same_instant() -> None:
-    # Robot 2 stands at x = 0 of its own frame, robot 3 two metres to its left: out of order. Pair (2, 3)
-    # may swap at the instants k with k = 2 mod 2, the first after both have watched for STILL_WINDOW.
+    # Robot 1 stands at x = 0 of its own frame, robot 2 two metres to its left: out of order. Pair (1, 2)
+    # may swap at the instants k with k = 1 mod 2, the first after both have watched for STILL_WINDOW.
     until = 2 * ex.STILL_WINDOW + ex.DECIDE_EVERY
-    _, lower = watch(settled(2), 2, 3, -2.0, until)
-    _, upper = watch(settled(3), 3, 2, 2.0, until)
+    _, lower = watch(settled(1), 1, 2, -2.0, until)
+    _, upper = watch(settled(2), 2, 1, 2.0, until)
     assert (lower.phase, upper.phase) == (ex.CLIMB, ex.CLIMB)
     assert (lower.slot, upper.slot) == (pytest.approx(-2.0), pytest.approx(2.0))
     assert (lower.old_slot, upper.old_slot) == (0.0, 0.0)
-    assert (lower.lane_y, upper.lane_y) == (ex.LANE, -ex.LANE)  # left-movers above, right-movers below
+    # Both rest in the band: the left-mover takes the upper inner lane, the right-mover the lower inner one.
+    assert (lower.lane_y, upper.lane_y) == (motion.INNER, -motion.INNER)
+    assert (lower.column, upper.column) == (0.0, 0.0)  # each climbs in its own column
     assert ex.status(lower, 0).state == ex.CLIMB
+
+
+def test_a_neighbour_held_still_in_a_lane_is_not_taken_for_one_at_rest() -> None:
+    # Robot 2 stands out of order and perfectly still, but at lane height: it is queued in traffic, busy.
+    # (Before, the range alone decided, and robot 1 left for a slot nobody was giving up.)
+    until = 2 * ex.STILL_WINDOW + ex.DECIDE_EVERY
+    _, busy = watch(settled(1), 1, 2, -2.0, until, dy=motion.INNER)
+    assert busy.phase == ex.REST and busy.slot == 0.0
+    _, at_lookout = watch(settled(1), 1, 2, -2.0, until, dy=motion.LOOKOUT)
+    assert at_lookout.phase == ex.CLIMB  # a lookout is a resting height
 
 
 def test_a_pair_in_order_or_a_partner_on_the_move_stays_put() -> None:
@@ -90,8 +103,8 @@ def _run(args: tuple[int, int, float]) -> dict:
     return simulate(sc.from_dict(data, robots=n, seed=seed, controller="exchange", max_time=300.0)).to_dict()
 
 
-# Regression seeds, not a success rate: with the keyed sensor noise, 7 of seeds 1001-1012 converge within 300 s
-# (1001 and 1010 with a set error over 0.4 m); these four end within 0.15 m, untouched.
+# Regression seeds, not a success rate: with columns and four lanes all 12 of seeds 1001-1012 converge within
+# 300 s, untouched, within 0.1 m of the initial set; these four are the ones this test has always run.
 @pytest.mark.parametrize(("n", "seeds", "fiducial_range"), [(8, (1002, 1003, 1006, 1008), 50.0)])
 def test_lifelike_runs_end_sorted_on_the_initial_set(n: int, seeds: tuple[int, ...], fiducial_range: float) -> None:
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
@@ -100,3 +113,49 @@ def test_lifelike_runs_end_sorted_on_the_initial_set(n: int, seeds: tuple[int, .
         assert report["sorted"] and report["converged"], (seed, report["convergence_time"])
         assert report["position_set_error"] < 0.15, seed
         assert report["collisions"] == 0, seed
+
+
+def partner_seen(memory: ex.Memory, x: float, y: float) -> ex.View:
+    """A view of the partner standing at world (x, y), the robot at its odometry x on the line."""
+    return ex.View(since=0.0, readings=tuple((t / 10, x - memory.x, 1.0, y) for t in range(5)))
+
+
+def test_a_partner_in_its_lane_next_to_its_column_has_left_it() -> None:
+    # Slots one metre apart: robot at 0.6 short of its new slot (1.0), partner waiting 0.6 short of mine
+    # (0.0), in its lane, so 0.4 from its own column. Each used to wait for the other to leave: a deadlock.
+    memory = replace(settled(1), phase=ex.WAIT, x=0.4, slot=1.0, old_slot=0.0, lane_y=motion.INNER)
+    assert ex._partner_verdict(memory, partner_seen(memory, 0.6, -motion.INNER), PARAMS) == "go"
+    assert ex._partner_verdict(memory, partner_seen(memory, 0.95, -0.3), PARAMS) == "wait"  # still resting
+    assert ex._partner_verdict(memory, partner_seen(memory, 1.5, -motion.INNER), PARAMS) == "undo"  # away
+
+
+def test_the_time_in_a_phase_counts_from_its_own_start() -> None:
+    # Ten seconds of travel, then the robot reaches its waiting point: it waits, it does not give up at once
+    # (before, WAIT and DESCEND inherited the start of the travel and undid the swap on arrival).
+    params = PARAMS
+    memory = replace(settled(1), phase=ex.TRAVEL, x=-1.4, slot=-2.0, old_slot=0.0, lane_y=motion.INNER, phase_since=0.0)
+    seen = partner_seen(memory, -2.0, 0.3)
+    waiting = ex._advance(obs(1, 10.0, y=motion.INNER), memory, params, seen)
+    assert (waiting.phase, waiting.phase_since) == (ex.WAIT, 10.0)
+    assert ex._advance(obs(1, 10.1, y=motion.INNER), waiting, params, seen).phase == ex.WAIT
+
+
+def test_lanes_keep_a_pair_off_each_other_and_one_direction_each() -> None:
+    lane = motion.lane_y
+    assert (lane(PARAMS, 0.2, True), lane(PARAMS, -0.4, False)) == (motion.INNER, -motion.INNER)
+    # A robot at a lookout keeps to its side, and takes that side's lane of its direction.
+    assert (lane(PARAMS, motion.LOOKOUT, False), lane(PARAMS, -motion.LOOKOUT, True)) == (motion.OUTER, -motion.OUTER)
+    assert motion.other_lane(PARAMS, motion.INNER) == motion.OUTER
+    assert motion.other_lane(PARAMS, -motion.OUTER) == -motion.INNER
+
+
+def test_a_robot_closing_in_on_an_obstacle_stops() -> None:
+    # An obstacle 0.47 m ahead: below CREEP the clearance is 0, not a crawl that never ends (a robot that
+    # crawled counted as moving, never as blocked, and never backed off).
+    def seeing(ahead: float) -> Observation:
+        scan = LaserScan(angle_min=-0.1, angle_increment=0.1, range_max=8.0, ranges=(math.inf, ahead, math.inf))
+        return Observation(robot=1, tick=10, t=1.0, y=0.0, heading=0.0, fiducials=(), laser=scan)
+
+    assert motion.clearance(seeing(0.47), motion.CORRIDOR) == 0.0
+    far = seeing(1.0)
+    assert 0.0 < motion.clearance(far, motion.CORRIDOR) < 1.0

@@ -21,11 +21,7 @@ FORBIDDEN = {"agents": ("world", "tools"), "world": ("tools",)}
 # Known offenders: none. Add one only with the reason beside it.
 KNOWN_UPWARD_IMPORTS: set[tuple[str, str]] = set()
 # Modules allowed over MAX_LINES, each with its reason.
-LONG_MODULES: dict[str, str] = {
-    # 405 lines: one state machine (rest, climb, travel, wait, descend) over one Memory, its decisions and its
-    # motion rules side by side; split, each half would need the other's phases and fields.
-    "agents/exchange.py": "the exchange controller's state machine, in one piece",
-}
+LONG_MODULES: dict[str, str] = {}
 
 
 def modules() -> list[Path]:
