@@ -48,12 +48,12 @@ from agents.wire import Command, Fiducial, Observation, Status
 
 DECIDE_EVERY = 1.5  # s between decision instants, pairs of one parity at a time: long enough for a robot
 # that decided at one instant to be seen moving (its first turn drives it 0.2-0.3 m along x) at the next
-STILL_WINDOW = 4.0  # s a partner must be seen standing still in x before a swap (longer than any climb)
+STILL_WINDOW = 2.5  # s a partner must be seen standing still before a swap (a busy robot is seen moving sooner)
 STILL_TOLERANCE = 0.05  # m: largest spread of the range over the window that counts as still (noise: 0.03)
 RESTING_MARGIN = 0.3  # m: a neighbour seen this close to the band or beyond a lookout's edge may be at rest
 MIN_GAP = 0.3  # m: a pair closer than this is not judged out of order
 ANCHOR = 0.05  # m a robot may move along x and still count as standing still
-IN_SLOT = 0.05  # m: x error that counts as standing in the slot
+IN_SLOT = 0.03  # m: x error that counts as standing in the slot
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
 UNDO_DISTANCE = 0.6  # m along x from its column beyond which a partner has left it, at any height
 LEFT_COLUMN = 0.3  # m: the same for a partner seen in a lane
@@ -237,7 +237,7 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
         partner=memory.robot + side,
         slot=memory.x + dx,
         old_slot=memory.slot,
-        column=memory.x,
+        column=memory.x - math.copysign(motion.LUNGE, dx),
         lane_y=lane,
         undone=False,
         phase_since=obs.t,

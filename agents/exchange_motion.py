@@ -44,6 +44,8 @@ SLOW_FROM = 1.5  # m of clear path below which it slows
 CREEP = 0.05  # the smallest fraction of its speed a robot drives at before it counts as blocked
 POSITION_GAIN = 1.5  # 1/s: speed per metre of error near a target
 SLOT_DEADBAND = 0.02  # m: x error a resting robot leaves alone
+LUNGE = 0.15  # m along x, away from the new slot, that a robot drives at once when it starts a swap
+LUNGE_TIME, LUNGE_GAIN = 0.35, 5.0  # s and 1/s of that first move (it covers about 0.13 m)
 BACK_UP_TO = 0.5  # m: a resting robot backs up for moves this short rather than turn round (blind)
 TURN_FIRST = math.radians(20.0)  # a robot turns on the spot until this close to its direction, before moving
 WAIT_SWAY, WAIT_PERIOD = 0.4, 2.0  # m/s and s of the sway of a waiting robot (+-0.13 m)
@@ -81,8 +83,13 @@ def desired_velocity(obs: Observation, memory: Memory, params: ControllerParams)
         ey = rest_y - obs.y if abs(rest_y - obs.y) > AT_HEIGHT else 0.0
         return capped(POSITION_GAIN * ex if abs(ex) > SLOT_DEADBAND else 0.0, POSITION_GAIN * ey, vmax)
     if memory.phase == CLIMB:
-        # In the column it stands in (or, switching lanes, where it is): x held by odometry.
-        return capped(POSITION_GAIN * (memory.column - memory.x), math.copysign(vmax, memory.lane_y - obs.y), vmax)
+        # In its column (or, switching lanes, where it is), x held by odometry. A climb from rest starts with
+        # a LUNGE along x, away from the partner: a turn on the spot would leave the range to the other
+        # neighbour unchanged, and that neighbour could take the robot for one still at rest.
+        ex = memory.column - memory.x
+        if not memory.undone and obs.t - memory.phase_since < LUNGE_TIME:
+            return capped(LUNGE_GAIN * ex, 0.0, vmax)
+        return capped(POSITION_GAIN * ex, math.copysign(vmax, memory.lane_y - obs.y), vmax)
     if memory.phase == WAIT:
         return 0.0, 0.0  # `drive` sways it
     if memory.phase == TRAVEL or (abs(ex) > AT_HEIGHT and abs(obs.y - memory.lane_y) < 2 * AT_HEIGHT):
@@ -112,7 +119,8 @@ def drive(obs: Observation, memory: Memory, params: ControllerParams, vx: float,
     if speed == 0.0:
         return Command(memory.robot, obs.tick, 0.0, 0.0, turn_to_axis(obs.heading, params))
     error = wrap(obs.heading - math.atan2(vy, vx))
-    backing = memory.phase == REST and abs(vy) < POSITION_GAIN * BACK_UP_TO and abs(error) > math.pi / 2
+    short = memory.phase == REST or (memory.phase == CLIMB and vy == 0.0)  # a lunge is short too
+    backing = short and abs(vy) < POSITION_GAIN * BACK_UP_TO and abs(error) > math.pi / 2
     if backing:
         error = wrap(error + math.pi)
     linear = 0.0 if abs(error) > TURN_FIRST else speed * math.cos(error) * (-1.0 if backing else 1.0)

@@ -66,7 +66,8 @@ def test_a_pair_out_of_order_swaps_slots_at_the_same_instant() -> None:
     assert (lower.old_slot, upper.old_slot) == (0.0, 0.0)
     # Both rest in the band: the left-mover takes the upper inner lane, the right-mover the lower inner one.
     assert (lower.lane_y, upper.lane_y) == (motion.INNER, -motion.INNER)
-    assert (lower.column, upper.column) == (0.0, 0.0)  # each climbs in its own column
+    # Each climbs in its own column, LUNGE away from the other, so that its other neighbour sees it move.
+    assert (lower.column, upper.column) == (motion.LUNGE, -motion.LUNGE)
     assert ex.status(lower, 0).state == ex.CLIMB
 
 
