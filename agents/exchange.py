@@ -57,6 +57,7 @@ IN_SLOT = 0.03  # m: x error that counts as standing in the slot
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
 UNDO_DISTANCE = 0.6  # m along x from its column beyond which a partner has left it, at any height
 LEFT_COLUMN = 0.3  # m: the same for a partner seen in a lane
+HIDDEN_GONE = 0.5  # s a partner must stay hidden from a robot above its column to count as gone
 LANES_HALF_SPAN = 0.55  # m: a neighbour this close to the middle of a side's two lanes is in a lane
 WAIT_AT_MOST = 6.0  # s before the new column before giving it back (a partner that swaps leaves within 3-6 s)
 DESCEND_AT_MOST = 10.0  # s
@@ -65,13 +66,15 @@ GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 @dataclass(frozen=True)
 class View:
-    """What a robot has seen of one neighbour since it came into sight: recent readings (x distance,
-    neighbour minus me, range, and the neighbour's y), and whether it was last seen still and in order."""
+    """What a robot has seen of one neighbour since it came into sight: recent readings (the neighbour's x
+    in my odometry frame, range, and its y), whether it was last seen still and in order, and where it was
+    last seen before it was hidden."""
 
     since: float | None = None
-    readings: tuple[tuple[float, float, float, float], ...] = ()  # (t, dx, range, y), oldest first
+    readings: tuple[tuple[float, float, float, float], ...] = ()  # (t, x, range, y), oldest first
     settled: bool = False
     hidden_since: float | None = None
+    last: tuple[tuple[float, float, float, float], ...] = ()  # the last readings before it was hidden
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,7 @@ class Memory:
     phase: str = REST
     partner: int = 0
     lane_y: float = 0.0
+    lead: float = 0.0  # how far short of the new column (signed along the way) it waits for the partner
     undone: bool = False  # on its way back to the slot it gave up: no partner to wait for
     phase_since: float = 0.0
     settled_since: float | None = None  # standing still in the slot since
@@ -126,8 +130,8 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     lower, upper = obs.fiducial(memory.robot - 1), obs.fiducial(memory.robot + 1)
     memory = replace(
         memory,
-        lower=_look(memory.lower, lower, obs, -1),
-        upper=_look(memory.upper, upper, obs, +1),
+        lower=_look(memory.lower, lower, obs, memory.x, -1),
+        upper=_look(memory.upper, upper, obs, memory.x, +1),
         seen_lower=memory.seen_lower or lower is not None,
         seen_upper=memory.seen_upper or upper is not None,
         upper_exists=memory.upper_exists or any(f.id > memory.robot for f in obs.fiducials),
@@ -167,19 +171,21 @@ def first_rest_height(robot: int) -> float:
     return REST_BAND * (2.0 * ((robot * GOLDEN) % 1.0) - 1.0)
 
 
-def _look(view: View, reading: Fiducial | None, obs: Observation, side: int) -> View:
-    """Update what is known of the neighbour on `side` (-1 lower, +1 upper) from this tick's reading."""
+def _look(view: View, reading: Fiducial | None, obs: Observation, x: float, side: int) -> View:
+    """Update what is known of the neighbour on `side` (-1 lower, +1 upper) from this tick's reading, the
+    robot at odometry x `x`."""
     if reading is None:
         hidden = view.hidden_since if view.hidden_since is not None else obs.t
-        return replace(view, since=None, readings=(), hidden_since=hidden)
+        last = view.readings[-5:] if view.readings else view.last
+        return replace(view, since=None, readings=(), hidden_since=hidden, last=last)
     angle = obs.heading + reading.bearing
     dx = reading.range * math.cos(angle)
     recent = tuple(r for r in view.readings if r[0] > obs.t - STILL_WINDOW - 1e-9)
-    readings = (*recent, (obs.t, dx, reading.range, obs.y + reading.range * math.sin(angle)))
+    readings = (*recent, (obs.t, x + dx, reading.range, obs.y + reading.range * math.sin(angle)))
     since = view.since if view.since is not None else obs.t
     still = _still(readings, since, obs.t)
     settled = view.settled if still is None else still and dx * side > MIN_GAP
-    return View(since=since, readings=readings, settled=settled, hidden_since=None)
+    return View(since=since, readings=readings, settled=settled, hidden_since=None, last=view.last)
 
 
 def _still(readings: tuple[tuple[float, float, float, float], ...], since: float, now: float) -> bool | None:
@@ -226,11 +232,11 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     if view.since is None or not _still(view.readings, view.since, obs.t):
         return memory
     count = len(view.readings)
-    dx = sum(r[1] for r in view.readings) / count
-    if dx * side >= -MIN_GAP or not resting_height(sum(r[3] for r in view.readings) / count, params):
+    dx = sum(r[1] for r in view.readings) / count - memory.x
+    partner_y = sum(r[3] for r in view.readings) / count
+    if dx * side >= -MIN_GAP or not resting_height(partner_y, params):
         return memory
-    moving_left = dx < 0.0
-    lane = motion.lane_y(params, memory.rest_y or 0.0, moving_left)
+    lane = motion.lane_y(params, memory.rest_y or 0.0, dx < 0.0)
     return replace(
         memory,
         phase=CLIMB,
@@ -239,6 +245,7 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
         old_slot=memory.slot,
         column=memory.x - math.copysign(motion.LUNGE, dx),
         lane_y=lane,
+        lead=math.copysign(motion.wait_lead(params, lane, partner_y), dx),
         undone=False,
         phase_since=obs.t,
     )
@@ -250,14 +257,18 @@ def _hop(obs: Observation, memory: Memory) -> Memory:
     for exists, view in needs:
         hidden = view.hidden_since
         if exists and not view.settled and hidden is not None and obs.t - hidden >= HOP_AFTER:
-            choice = keyed_uniform(memory.seed, memory.robot, memory.draws, -1.5, 1.5)
-            # A third of the hops go to another height in the band, the rest to a lookout above or below the
-            # lanes, from where the line of sight runs over everyone resting in the band.
-            rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(motion.LOOKOUT, choice)
             lower = replace(memory.lower, hidden_since=obs.t) if memory.lower.hidden_since is not None else memory.lower
             upper = replace(memory.upper, hidden_since=obs.t) if memory.upper.hidden_since is not None else memory.upper
-            return replace(memory, rest_y=rest_y, draws=memory.draws + 1, lower=lower, upper=upper)
+            return replace(_new_height(memory), lower=lower, upper=upper)
     return memory
+
+
+def _new_height(memory: Memory) -> Memory:
+    """Another resting height, drawn: a third of the draws give a height in the band, the rest a lookout above
+    or below the lanes, from where the line of sight runs over everyone resting in the band."""
+    choice = keyed_uniform(memory.seed, memory.robot, memory.draws, -1.5, 1.5)
+    rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(motion.LOOKOUT, choice)
+    return replace(memory, rest_y=rest_y, draws=memory.draws + 1)
 
 
 def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner: View) -> Memory:
@@ -265,18 +276,21 @@ def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner
     until the partner has left it, descend into it. One change of phase a tick, so that the time in a phase
     is counted from its own start."""
     phase, elapsed = memory.phase, obs.t - memory.phase_since
-    lead = 0.0 if memory.undone else math.copysign(motion.WAIT_LEAD, memory.slot - memory.old_slot)
     if phase == CLIMB and abs(obs.y - memory.lane_y) < motion.AT_HEIGHT:
         return _enter(obs, memory, TRAVEL)
-    if phase == TRAVEL and abs(memory.slot - lead - memory.x) < motion.AT_HEIGHT:
+    if phase == TRAVEL and abs(memory.slot - memory.lead - memory.x) < motion.AT_HEIGHT:
         return _enter(obs, memory, DESCEND if memory.undone else WAIT)
     if phase == WAIT:
-        verdict = _partner_verdict(memory, partner, params)
+        verdict = _partner_verdict(memory, partner, params, obs.t)
         if verdict == "undo" or (verdict == "wait" and elapsed > WAIT_AT_MOST):
             return _undo(obs, memory, params)  # it stays in the slot I came for, or went elsewhere
         return _enter(obs, memory, DESCEND) if verdict == "go" else memory
-    if phase == DESCEND and elapsed > DESCEND_AT_MOST and not memory.undone:
-        return _undo(obs, memory, params)  # something (hidden) sits in the slot and will not leave
+    if phase == DESCEND and elapsed > DESCEND_AT_MOST:
+        if not memory.undone and _partner_verdict(memory, partner, params, obs.t) != "go":
+            return _undo(obs, memory, params)  # the partner is back in sight, in the slot: it never left
+        # The partner left, and my old slot is its now: giving this one back would leave two robots on one
+        # slot. Something else stands in my way in the column: come down to another height of it.
+        return replace(_new_height(memory), phase_since=obs.t)
     rest_y = params.y0 + (memory.rest_y or 0.0)
     if phase == DESCEND and abs(memory.x - memory.slot) < 2 * IN_SLOT and abs(obs.y - rest_y) < motion.AT_HEIGHT:
         return _enter(obs, memory, REST)  # which lines the robot up along x and closes the last centimetres
@@ -287,15 +301,22 @@ def _enter(obs: Observation, memory: Memory, phase: str) -> Memory:
     return replace(memory, phase=phase, phase_since=obs.t)
 
 
-def _partner_verdict(memory: Memory, partner: View, params: ControllerParams) -> str:
-    """Short of the new column: "go" once the partner has left it toward my old slot (or cannot be seen),
-    "undo" when it left the other way (it is swapping with its other neighbour, who is on its other side,
-    and took me for a robot at rest), "wait" while it is still in or next to its column."""
-    if not partner.readings:
-        return "go"
+def _partner_verdict(memory: Memory, partner: View, params: ControllerParams, now: float) -> str:
+    """Short of the new column: "go" once the partner has left it toward my old slot, "undo" when it left
+    the other way (it is swapping with its other neighbour, who is on its other side, and took me for a robot
+    at rest), "wait" while it is still in or next to its column. A robot right above the column looks down
+    it, clear of everyone else's: a partner hidden from there for HIDDEN_GONE has left. Off the column, a
+    hidden partner is judged where it was last seen."""
     recent = partner.readings[-5:]
+    if not recent:
+        hidden = partner.hidden_since if partner.hidden_since is not None else now
+        if memory.lead == 0.0 and now - max(hidden, memory.phase_since) >= HIDDEN_GONE:
+            return "go"
+        recent = partner.last
+        if not recent:
+            return "wait"
     toward = math.copysign(1.0, memory.old_slot - memory.slot)
-    moved = toward * (memory.x + sum(r[1] for r in recent) / len(recent) - memory.slot)
+    moved = toward * (sum(r[1] for r in recent) / len(recent) - memory.slot)
     in_lane = abs(abs(sum(r[3] for r in recent) / len(recent) - params.y0) - (motion.INNER + motion.OUTER) / 2)
     if moved > UNDO_DISTANCE or (moved > LEFT_COLUMN and in_lane < LANES_HALF_SPAN):
         return "go"
@@ -312,6 +333,7 @@ def _undo(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
         old_slot=memory.slot,
         column=memory.x,
         lane_y=motion.other_lane(params, memory.lane_y),
+        lead=0.0,
         undone=True,
         phase_since=obs.t,
     )

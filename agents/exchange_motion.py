@@ -49,7 +49,7 @@ LUNGE_TIME, LUNGE_GAIN = 0.35, 5.0  # s and 1/s of that first move (it covers ab
 BACK_UP_TO = 0.5  # m: a resting robot backs up for moves this short rather than turn round (blind)
 TURN_FIRST = math.radians(20.0)  # a robot turns on the spot until this close to its direction, before moving
 WAIT_SWAY, WAIT_PERIOD = 0.4, 2.0  # m/s and s of the sway of a waiting robot (+-0.13 m)
-WAIT_LEAD = 0.6  # m short of its new column at which a robot waits in its lane for the partner to leave: the
+WAIT_LEAD = 0.6  # m short of its new column at which a robot waits in a lane its partner must cross: the
 # waiting body ends 0.38 m from the column, outside the CORRIDOR the partner's climb keeps clear
 APPROACH_SPEED = 0.2  # m/s added to the proportional speed along a lane, so that a robot arrives
 BLOCKED_BACK = 0.2  # m/s a blocked robot backs off for half a second every WAIT_PERIOD
@@ -64,6 +64,15 @@ def lane_y(params: ControllerParams, rest_y: float, moving_left: bool) -> float:
     if upper:
         return params.y0 + (INNER if moving_left else OUTER)
     return params.y0 - (OUTER if moving_left else INNER)
+
+
+def wait_lead(params: ControllerParams, lane: float, partner_y: float) -> float:
+    """How far short of the partner's column a robot in `lane` waits for it to leave: right above it, where
+    it blocks nobody else's column, unless the partner rests at the lookout of this side and must come down
+    through this lane, the outer one, to reach its own. Then WAIT_LEAD short, clear of its climb."""
+    offset, partner_offset = lane - params.y0, partner_y - params.y0
+    crossing = abs(offset) > INNER + 1e-9 and offset * partner_offset > 0 and abs(partner_offset) > abs(offset)
+    return WAIT_LEAD if crossing else 0.0
 
 
 def other_lane(params: ControllerParams, lane: float) -> float:
@@ -93,8 +102,8 @@ def desired_velocity(obs: Observation, memory: Memory, params: ControllerParams)
     if memory.phase == WAIT:
         return 0.0, 0.0  # `drive` sways it
     if memory.phase == TRAVEL or (abs(ex) > AT_HEIGHT and abs(obs.y - memory.lane_y) < 2 * AT_HEIGHT):
-        if memory.phase == TRAVEL and not memory.undone:
-            ex -= math.copysign(WAIT_LEAD, memory.slot - memory.old_slot)  # it waits short of the column
+        if memory.phase == TRAVEL:
+            ex -= memory.lead  # where it waits for the partner to leave the column
         speed = min(vmax, POSITION_GAIN * abs(ex) + APPROACH_SPEED)
         return capped(math.copysign(speed, ex), POSITION_GAIN * (memory.lane_y - obs.y), vmax)
     ey = rest_y - obs.y

@@ -117,24 +117,31 @@ def test_lifelike_runs_end_sorted_on_the_initial_set(n: int, seeds: tuple[int, .
 
 
 def partner_seen(memory: ex.Memory, x: float, y: float) -> ex.View:
-    """A view of the partner standing at world (x, y), the robot at its odometry x on the line."""
-    return ex.View(since=0.0, readings=tuple((t / 10, x - memory.x, 1.0, y) for t in range(5)))
+    """A view of the partner standing at (x, y), x in the robot's odometry frame."""
+    return ex.View(since=0.0, readings=tuple((t / 10, x, 1.0, y) for t in range(5)))
 
 
 def test_a_partner_in_its_lane_next_to_its_column_has_left_it() -> None:
     # Slots one metre apart: robot at 0.6 short of its new slot (1.0), partner waiting 0.6 short of mine
     # (0.0), in its lane, so 0.4 from its own column. Each used to wait for the other to leave: a deadlock.
     memory = replace(settled(1), phase=ex.WAIT, x=0.4, slot=1.0, old_slot=0.0, lane_y=motion.INNER)
-    assert ex._partner_verdict(memory, partner_seen(memory, 0.6, -motion.INNER), PARAMS) == "go"
-    assert ex._partner_verdict(memory, partner_seen(memory, 0.95, -0.3), PARAMS) == "wait"  # still resting
-    assert ex._partner_verdict(memory, partner_seen(memory, 1.5, -motion.INNER), PARAMS) == "undo"  # away
+    assert ex._partner_verdict(memory, partner_seen(memory, 0.6, -motion.INNER), PARAMS, 1.0) == "go"
+    assert ex._partner_verdict(memory, partner_seen(memory, 0.95, -0.3), PARAMS, 1.0) == "wait"  # still resting
+    assert ex._partner_verdict(memory, partner_seen(memory, 1.5, -motion.INNER), PARAMS, 1.0) == "undo"  # away
+    # Hidden: from right above its column (lead 0) a partner still in it would be in sight, so it left; off
+    # the column it is judged where it was last seen (before, hidden always meant gone).
+    hidden = ex.View(hidden_since=0.0, last=partner_seen(memory, 0.95, -0.3).readings)
+    assert ex._partner_verdict(replace(memory, x=1.0), hidden, PARAMS, 1.0) == "go"
+    assert ex._partner_verdict(replace(memory, lead=0.6), hidden, PARAMS, 1.0) == "wait"
 
 
 def test_the_time_in_a_phase_counts_from_its_own_start() -> None:
     # Ten seconds of travel, then the robot reaches its waiting point: it waits, it does not give up at once
     # (before, WAIT and DESCEND inherited the start of the travel and undid the swap on arrival).
     params = PARAMS
-    memory = replace(settled(1), phase=ex.TRAVEL, x=-1.4, slot=-2.0, old_slot=0.0, lane_y=motion.INNER, phase_since=0.0)
+    memory = replace(
+        settled(1), phase=ex.TRAVEL, x=-1.4, slot=-2.0, old_slot=0.0, lane_y=motion.INNER, lead=-0.6, phase_since=0.0
+    )
     seen = partner_seen(memory, -2.0, 0.3)
     waiting = ex._advance(obs(1, 10.0, y=motion.INNER), memory, params, seen)
     assert (waiting.phase, waiting.phase_since) == (ex.WAIT, 10.0)
@@ -148,6 +155,10 @@ def test_lanes_keep_a_pair_off_each_other_and_one_direction_each() -> None:
     assert (lane(PARAMS, motion.LOOKOUT, False), lane(PARAMS, -motion.LOOKOUT, True)) == (motion.OUTER, -motion.OUTER)
     assert motion.other_lane(PARAMS, motion.INNER) == motion.OUTER
     assert motion.other_lane(PARAMS, -motion.OUTER) == -motion.INNER
+    # A robot waits right above its partner's column, unless the partner must come down through its lane.
+    assert motion.wait_lead(PARAMS, motion.INNER, 0.3) == 0.0
+    assert motion.wait_lead(PARAMS, motion.OUTER, motion.LOOKOUT) == motion.WAIT_LEAD
+    assert motion.wait_lead(PARAMS, -motion.OUTER, motion.LOOKOUT) == 0.0
 
 
 def test_a_robot_closing_in_on_an_obstacle_stops() -> None:
