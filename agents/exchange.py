@@ -57,6 +57,7 @@ IN_SLOT = 0.03  # m: x error that counts as standing in the slot
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
 UNDO_DISTANCE = 0.6  # m along x from its column beyond which a partner has left it, at any height
 LEFT_COLUMN = 0.3  # m: the same for a partner seen in a lane
+OFF_COLUMN = 0.5  # m back along the lane over which a robot giving a slot back switches lanes
 HIDDEN_GONE = 0.5  # s a partner must stay hidden from a robot above its column to count as gone
 LANES_HALF_SPAN = 0.55  # m: a neighbour this close to the middle of a side's two lanes is in a lane
 WAIT_AT_MOST = 6.0  # s before the new column before giving it back (a partner that swaps leaves within 3-6 s)
@@ -325,13 +326,14 @@ def _partner_verdict(memory: Memory, partner: View, params: ControllerParams, no
 
 def _undo(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
     """The partner never left: take my old slot back (the set stays whole), by the other lane of my side,
-    which runs the other way, without crossing the band."""
+    which runs the other way, without crossing the band. The robot switches lanes slanting back, off the
+    partner's column, where the partner may be changing height."""
     return replace(
         memory,
         phase=CLIMB,
         slot=memory.old_slot,
         old_slot=memory.slot,
-        column=memory.x,
+        column=memory.x + math.copysign(OFF_COLUMN, memory.old_slot - memory.slot),
         lane_y=motion.other_lane(params, memory.lane_y),
         lead=0.0,
         undone=True,
