@@ -46,8 +46,8 @@ from agents.exchange_motion import CLIMB, DESCEND, REST, REST_BAND, TRAVEL, WAIT
 from agents.params import ControllerParams
 from agents.wire import Command, Fiducial, Observation, Status
 
-DECIDE_EVERY = 1.5  # s between decision instants, pairs of one parity at a time: long enough for a robot
-# that decided at one instant to be seen moving (its first turn drives it 0.2-0.3 m along x) at the next
+DECIDE_EVERY = 1.0  # s between decision instants, pairs of one parity at a time: long enough for a robot
+# that decided at one instant to be seen moving at the next (its LUNGE takes 0.35 s)
 STILL_WINDOW = 2.5  # s a partner must be seen standing still before a swap (a busy robot is seen moving sooner)
 STILL_TOLERANCE = 0.05  # m: largest spread of the range over the window that counts as still (noise: 0.03)
 RESTING_MARGIN = 0.3  # m: a neighbour seen this close to the band or beyond a lookout's edge may be at rest
@@ -57,7 +57,7 @@ IN_SLOT = 0.03  # m: x error that counts as standing in the slot
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
 UNDO_DISTANCE = 0.6  # m along x from its column beyond which a partner has left it, at any height
 LEFT_COLUMN = 0.3  # m: the same for a partner seen in a lane
-OFF_COLUMN = 0.5  # m back along the lane over which a robot giving a slot back switches lanes
+OFF_COLUMN = 0.5  # m back from the column given up at which a robot switches lanes (slots are 1 m apart)
 HIDDEN_GONE = 0.5  # s a partner must stay hidden from a robot above its column to count as gone
 LANES_HALF_SPAN = 0.55  # m: a neighbour this close to the middle of a side's two lanes is in a lane
 WAIT_AT_MOST = 6.0  # s before the new column before giving it back (a partner that swaps leaves within 3-6 s)
@@ -266,9 +266,11 @@ def _hop(obs: Observation, memory: Memory) -> Memory:
 
 def _new_height(memory: Memory) -> Memory:
     """Another resting height, drawn: a third of the draws give a height in the band, the rest a lookout above
-    or below the lanes, from where the line of sight runs over everyone resting in the band."""
+    or below the lanes, from where the line of sight runs over everyone resting in the band. A robot at a
+    lookout goes to the band or stays at it, and never crosses all four lanes to the other one."""
     choice = keyed_uniform(memory.seed, memory.robot, memory.draws, -1.5, 1.5)
-    rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(motion.LOOKOUT, choice)
+    side = memory.rest_y if memory.rest_y is not None and abs(memory.rest_y) > REST_BAND else choice
+    rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(motion.LOOKOUT, side)
     return replace(memory, rest_y=rest_y, draws=memory.draws + 1)
 
 
@@ -326,14 +328,15 @@ def _partner_verdict(memory: Memory, partner: View, params: ControllerParams, no
 
 def _undo(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
     """The partner never left: take my old slot back (the set stays whole), by the other lane of my side,
-    which runs the other way, without crossing the band. The robot switches lanes slanting back, off the
-    partner's column, where the partner may be changing height."""
+    which runs the other way, without crossing the band. The robot switches lanes halfway between the
+    partner's column and the next one back: not in the partner's column, where the partner may be changing
+    height, nor in the next, where a robot resting in the band stands 0.2 m from the inner lane."""
     return replace(
         memory,
         phase=CLIMB,
         slot=memory.old_slot,
         old_slot=memory.slot,
-        column=memory.x + math.copysign(OFF_COLUMN, memory.old_slot - memory.slot),
+        column=memory.slot + math.copysign(OFF_COLUMN, memory.old_slot - memory.slot),
         lane_y=motion.other_lane(params, memory.lane_y),
         lead=0.0,
         undone=True,

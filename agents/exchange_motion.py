@@ -38,7 +38,8 @@ INNER, OUTER = 1.2, 1.8  # m: the lanes of each side, 0.6 m apart (a body is 0.3
 LOOKOUT = 2.6  # m: the resting height above or below the lanes from which a robot looks over the band
 AT_HEIGHT = 0.1  # m: y error that counts as being at a lane or resting height
 CORRIDOR = 0.35  # m: half-width of the path the laser keeps clear; climbing and descending robots give way
-LANE_CORRIDOR = 0.22  # m: the same in a lane, narrower, so that a lane never waits for a robot beside it
+LANE_CORRIDOR = 0.22  # m: the same in a lane (and switching lanes), narrower, so that a lane never waits for a
+# robot beside it
 STOP_AT = 0.45  # m of clear path in front at which a robot stops (its own half length + 0.23 m)
 SLOW_FROM = 1.5  # m of clear path below which it slows
 CREEP = 0.05  # the smallest fraction of its speed a robot drives at before it counts as blocked
@@ -134,7 +135,8 @@ def drive(obs: Observation, memory: Memory, params: ControllerParams, vx: float,
         error = wrap(error + math.pi)
     linear = 0.0 if abs(error) > TURN_FIRST else speed * math.cos(error) * (-1.0 if backing else 1.0)
     if linear > 0.0 and params.collision_avoidance:
-        linear *= clearance(obs, LANE_CORRIDOR if memory.phase in (TRAVEL, WAIT) else CORRIDOR)
+        between_lanes = memory.phase in (TRAVEL, WAIT) or (memory.phase == CLIMB and memory.undone)
+        linear *= clearance(obs, LANE_CORRIDOR if between_lanes else CORRIDOR)
         if linear == 0.0 and memory.phase != REST and (obs.t - memory.phase_since) % WAIT_PERIOD < 0.5:
             linear = -BLOCKED_BACK  # blocked on its way: back off a little now and then, to be seen moving
     angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))

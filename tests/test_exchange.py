@@ -171,3 +171,19 @@ def test_a_robot_closing_in_on_an_obstacle_stops() -> None:
     assert motion.clearance(seeing(0.47), motion.CORRIDOR) == 0.0
     far = seeing(1.0)
     assert 0.0 < motion.clearance(far, motion.CORRIDOR) < 1.0
+
+
+def test_a_robot_giving_a_slot_back_switches_lanes_between_columns() -> None:
+    # Waiting above the partner's column at x = 3 for a swap from x = 5: it switches lanes at x = 3.5, not
+    # in the partner's column (where the partner may be changing height) nor in the next one.
+    memory = replace(settled(1), phase=ex.WAIT, x=3.0, slot=3.0, old_slot=5.0, lane_y=motion.INNER)
+    undone = ex._undo(obs(1, 10.0, y=motion.INNER), memory, PARAMS)
+    assert (undone.phase, undone.slot, undone.old_slot, undone.undone) == (ex.CLIMB, 5.0, 3.0, True)
+    assert (undone.column, undone.lane_y) == (3.5, motion.OUTER)
+
+
+def test_a_robot_at_a_lookout_never_hops_to_the_other_one() -> None:
+    # Crossing all four lanes, a hop met waiting and lane-switching robots head on in its column.
+    for draws in range(40):
+        above = ex._new_height(replace(settled(1), rest_y=motion.LOOKOUT, draws=draws)).rest_y
+        assert above is not None and (abs(above) <= motion.REST_BAND or above == motion.LOOKOUT)
