@@ -4,10 +4,10 @@ very set of x it started from.
 The paper's flow keeps the set of positions only while it is integrated exactly (the flow is isospectral);
 speed limits, noise and avoidance break that, and the lifelike team ends tens of metres off. This controller
 keeps the set by construction. Each robot owns a *slot*, an x of the initial set: at first its own start.
-Two rank neighbours r and r + 1 whose slots are out of order (x_(r+1) < x_r) exchange them: each drives to
-the other's slot, left-movers along an upper lane and right-movers along a lower lane, so that they pass
-each other and everyone resting between. The slots are only ever swapped, never made, so when no pair is
-out of order the robots stand sorted on the initial set. It is odd-even transposition sort, run by robots.
+Two rank neighbours r and r + 1 whose slots are out of order (x_(r+1) < x_r) exchange them: each climbs in
+its own slot's column to a lane, drives along it and comes down the other's column (agents/exchange_motion.py:
+columns, four one-way lanes, the drive). The slots are only ever swapped, never made, so when no pair is out
+of order the robots stand sorted on the initial set. It is odd-even transposition sort, run by robots.
 
 Same information as the paper's controller: its own y and heading, range and bearing to r - 1 and r + 1,
 its laser, its rank (and, like `infer_neighbours`, that r + 1 exists once some higher id was seen). It
@@ -19,19 +19,21 @@ the other. Decisions are taken only at instants t = k * DECIDE_EVERY (every robo
 instant k only the pairs (r, r + 1) with r = k mod 2 may swap, so no robot is asked by both neighbours at once.
 A pair swaps when each has stood still in its slot for half a STILL_WINDOW, each has seen the other for the
 whole window with the range between them unchanged (the range, not the bearing: both measure it alike, to
-+-1.5 cm, so they come to the same answer), and they are out of order by more than MIN_GAP. A robot on its
-way never keeps its range to its neighbours for a whole window: it climbs slanting along x, travels, and
-sways while it waits above its new slot. Should one of the pair still decide alone, it finds the other
-still in the slot it came for, or leaving for somewhere else, and goes back (`undo`): the set stays whole.
++-1.5 cm, so they come to the same answer) and at a resting height (a robot in a lane is busy, even when
+traffic holds it still), and they are out of order by more than MIN_GAP. A robot that decided starts with a
+LUNGE along x, so that its other neighbour sees it move at the next instant; on its way it climbs, travels,
+and sways while it waits above the partner's column. Should one of the pair still decide alone, it finds the
+other still in the slot it came for, or leaving for somewhere else, and goes back (`undo`) by the other lane
+of its side: the set stays whole.
 
 Resting heights. The robots rest off the line, at heights in +-REST_BAND spread by rank, so that lines of
 sight run between bodies. A robot whose neighbour it must still see (never seen, or last seen moving or out
 of order) has been hidden for HOP_AFTER seconds moves to another height in the band, or to a lookout above
 or below the lanes, which opens other lines of sight.
 
-Limits (measured, docs/controller.md): it sorts about half of the lifelike 8-robot runs, on the initial set
-to a few centimetres when it does; the others end with two robots claiming one slot, after a robot that was
-blocked in traffic (so standing still) was taken for one at rest.
+Limits (measured, docs/controller.md): it sorts all lifelike 8-robot runs of the evaluation seeds and 9 or 10
+of 10 at 16 robots, ending within 0.1-0.2 m of the initial set, untouched; a failure still ends with two
+robots claiming one slot.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ RESTING_MARGIN = 0.3  # m: a neighbour seen this close to the band or beyond a l
 MIN_GAP = 0.3  # m: a pair closer than this is not judged out of order
 ANCHOR = 0.05  # m a robot may move along x and still count as standing still
 IN_SLOT = 0.03  # m: x error that counts as standing in the slot
+HEIGHT_AT_MOST = 8.0  # s a resting robot may try to reach a new height before it settles for the nearest one
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
 UNDO_DISTANCE = 0.6  # m along x from its column beyond which a partner has left it, at any height
 LEFT_COLUMN = 0.3  # m: the same for a partner seen in a lane
@@ -92,6 +95,7 @@ class Memory:
     old_slot: float = 0.0
     column: float = 0.0  # the x a robot changing height holds
     rest_y: float | None = None
+    height_since: float = 0.0  # when rest_y was last chosen
     phase: str = REST
     partner: int = 0
     lane_y: float = 0.0
@@ -141,7 +145,7 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     if memory.phase == REST:
         memory = _decide(obs, memory, params)
     if memory.phase == REST:
-        memory = _hop(obs, memory)
+        memory = _hop(obs, memory, params)
     else:
         memory = _advance(obs, memory, params, memory.lower if memory.partner < memory.robot else memory.upper)
     vx, vy = motion.desired_velocity(obs, memory, params)
@@ -252,26 +256,33 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     )
 
 
-def _hop(obs: Observation, memory: Memory) -> Memory:
-    """Move to another resting height when a neighbour that must still be seen has been hidden too long."""
+def _hop(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
+    """Move to another resting height when a neighbour that must still be seen has been hidden too long. A
+    robot that could not reach its new height in HEIGHT_AT_MOST (a robot in a lane stands in its column)
+    rests at the nearest resting height instead, which clears the lane it stands in."""
+    offset = obs.y - params.y0
+    if abs(offset - (memory.rest_y or 0.0)) > motion.AT_HEIGHT and obs.t - memory.height_since > HEIGHT_AT_MOST:
+        heights = (max(-REST_BAND, min(REST_BAND, offset)), motion.LOOKOUT, -motion.LOOKOUT)
+        nearest = min(heights, key=lambda height: abs(height - offset))
+        return replace(memory, rest_y=nearest, height_since=obs.t)
     needs = ((memory.robot > 1, memory.lower), (memory.upper_exists, memory.upper))
     for exists, view in needs:
         hidden = view.hidden_since
         if exists and not view.settled and hidden is not None and obs.t - hidden >= HOP_AFTER:
             lower = replace(memory.lower, hidden_since=obs.t) if memory.lower.hidden_since is not None else memory.lower
             upper = replace(memory.upper, hidden_since=obs.t) if memory.upper.hidden_since is not None else memory.upper
-            return replace(_new_height(memory), lower=lower, upper=upper)
+            return replace(_new_height(memory, obs.t), lower=lower, upper=upper)
     return memory
 
 
-def _new_height(memory: Memory) -> Memory:
+def _new_height(memory: Memory, now: float) -> Memory:
     """Another resting height, drawn: a third of the draws give a height in the band, the rest a lookout above
     or below the lanes, from where the line of sight runs over everyone resting in the band. A robot at a
     lookout goes to the band or stays at it, and never crosses all four lanes to the other one."""
     choice = keyed_uniform(memory.seed, memory.robot, memory.draws, -1.5, 1.5)
     side = memory.rest_y if memory.rest_y is not None and abs(memory.rest_y) > REST_BAND else choice
     rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(motion.LOOKOUT, side)
-    return replace(memory, rest_y=rest_y, draws=memory.draws + 1)
+    return replace(memory, rest_y=rest_y, height_since=now, draws=memory.draws + 1)
 
 
 def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner: View) -> Memory:
@@ -293,7 +304,7 @@ def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner
             return _undo(obs, memory, params)  # the partner is back in sight, in the slot: it never left
         # The partner left, and my old slot is its now: giving this one back would leave two robots on one
         # slot. Something else stands in my way in the column: come down to another height of it.
-        return replace(_new_height(memory), phase_since=obs.t)
+        return replace(_new_height(memory, obs.t), phase_since=obs.t)
     rest_y = params.y0 + (memory.rest_y or 0.0)
     if phase == DESCEND and abs(memory.x - memory.slot) < 2 * IN_SLOT and abs(obs.y - rest_y) < motion.AT_HEIGHT:
         return _enter(obs, memory, REST)  # which lines the robot up along x and closes the last centimetres
