@@ -39,7 +39,9 @@ robots claiming one slot.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+
+from msgspec import Struct
+from msgspec.structs import replace
 
 from agents import controller
 from agents import exchange_motion as motion
@@ -68,8 +70,7 @@ DESCEND_AT_MOST = 10.0  # s
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
-@dataclass(frozen=True)
-class View:
+class View(Struct, frozen=True):
     """What a robot has seen of one neighbour since it came into sight: recent readings (the neighbour's x
     in my odometry frame, range, and its y), whether it was last seen still and in order, and where it was
     last seen before it was hidden."""
@@ -81,8 +82,9 @@ class View:
     last: tuple[tuple[float, float, float, float], ...] = ()  # the last readings before it was hidden
 
 
-@dataclass(frozen=True)
-class Memory:
+class Memory(Struct, frozen=True):
+    """What a robot keeps between observations (a frozen struct, as the paper controller's: see its Memory)."""
+
     robot: int
     seed: int
     draws: int = 0

@@ -6,9 +6,9 @@ from __future__ import annotations
 import math
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 
 import pytest
+from msgspec.structs import replace
 
 from agents import exchange as ex
 from agents import exchange_motion as motion
