@@ -35,17 +35,6 @@ def simulate(
     state, each observer every tick, and `hooks` every tick's state with the convergence monitor. A non-finite
     command (a controller that blew up) is dropped and logged, and that robot stands still for the tick, as the
     world server treats one that arrives over zenoh, so a lockstep run still ends on this run's floats."""
-    with fewer_gc_pauses():
-        return _simulate(scenario, observers, on_start, hooks, log)
-
-
-def _simulate(
-    scenario: Scenario,
-    observers: tuple[TickObserver, ...],
-    on_start: tuple[Callable[[WorldState], None], ...],
-    hooks: tuple[TickHook, ...],
-    log: Stream,
-) -> RunSummary:
     loop = TickLoop(scenario, hooks)
     warn, dropped = Log("fallin sim", log), 0
     for hook in on_start:
@@ -53,17 +42,18 @@ def _simulate(
     params = scenario.profile.controller
     brain = controllers.get(params.name)
     memories = {spec.id: brain.initial_memory(spec.id, scenario.seed) for spec in scenario.robots}
-    while loop.running:
-        observations = loop.world.observe()
-        commands = {}
-        for robot_id, obs in observations.items():
-            command, memories[robot_id] = brain.step(obs, memories[robot_id], params)
-            if command.is_finite():
-                commands[robot_id] = command
-            else:
-                dropped += 1
-                warn.limited("non_finite", f"dropped a non-finite command ({dropped} so far): {command}")
-        state = loop.step(commands)
-        for observer in observers:
-            observer(observations, commands, memories, state)
+    with fewer_gc_pauses():
+        while loop.running:
+            observations = loop.world.observe()
+            commands = {}
+            for robot_id, obs in observations.items():
+                command, memories[robot_id] = brain.step(obs, memories[robot_id], params)
+                if command.is_finite():
+                    commands[robot_id] = command
+                else:
+                    dropped += 1
+                    warn.limited("non_finite", f"dropped a non-finite command ({dropped} so far): {command}")
+            state = loop.step(commands)
+            for observer in observers:
+                observer(observations, commands, memories, state)
     return loop.report()

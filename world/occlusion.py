@@ -13,8 +13,8 @@ a half-diagonal of the segment). Three stages, each on the pairs still open:
 3. the rest (short segments, segments close to an axis, and segments so close to the range that a blocker may be
    out of the far end's range): the bodies sorted by (column, cross coordinate) along the segment's major axis,
    one range per column. Near an axis a column's range holds little more than the bodies on the segment, where on
-   a line of robots every robot down the line is in the segment's bearing window (stage 2 took twice as long
-   there: 41-55 against 29-35 ms at n = 1000, the same in 2-D crowds, `tools/bench/tick_profile.py`).
+   a line of robots every robot down the line is in the segment's bearing window (there stage 2 took 41-55 ms
+   against the strips' 29-35 at n = 1000, tick 20 of the random scenario; in 2-D crowds the two were even).
 """
 
 from __future__ import annotations
@@ -223,13 +223,13 @@ def occluded(
     d = near.dist[which[still_open]]
     dx, dy = np.abs(near.dx[which[still_open]]), np.abs(near.dy[which[still_open]])
     steep = np.minimum(dx, dy) > STEEP_SLOPE * np.maximum(dx, dy)
-    long = (d >= LONG_SEGMENT) & (d <= near.radius - 2 * reach) & steep
-    todo = still_open[long]
+    windowed = (d >= LONG_SEGMENT) & (d <= near.radius - 2 * reach) & steep
+    todo = still_open[windowed]
     seg, m = _window_candidates(near, which[todo], by, reach)
     seg = todo[seg]
     blocked[seg[_blocks(bodies, first[seg], second[seg], m)]] = True
-    rest = still_open[~long]
-    along_x = np.abs(near.dx[which[rest]]) >= np.abs(near.dy[which[rest]])
+    rest = still_open[~windowed]
+    along_x = dx[~windowed] >= dy[~windowed]
     for axis, u, v in ((True, bodies.x, bodies.y), (False, bodies.y, bodies.x)):
         todo = rest[along_x == axis]
         if todo.size == 0:
