@@ -1,4 +1,4 @@
-"""tools.bench.tick_profile: the phases of a small run add up to its tick, the wrappers come off, bad arguments."""
+"""tools.bench.tick_profile: the phases of a small run partition its tick, the wrappers come off, bad arguments."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from tools.bench import tick_profile
 from world import indexed_sensors, keyed_noise, occlusion, spatial
 
 
-def test_the_phases_add_up_to_the_tick_and_each_sensor_phase_was_timed(capsys) -> None:
+def test_the_phases_partition_the_tick_and_each_sensor_phase_was_timed(capsys) -> None:
     originals = [getattr(module, attr) for _, module, attr in tick_profile.WRAPPED]
     assert tick_profile.main(["--sizes", "60", "--ticks", "3", "--warmup", "2", "--json"]) == 0
     (result,) = json.loads(capsys.readouterr().out)["results"]
@@ -18,7 +18,9 @@ def test_the_phases_add_up_to_the_tick_and_each_sensor_phase_was_timed(capsys) -
     # 60 robots: over the dense threshold, so the range query, occlusion and laser all run on the index
     for phase in ("range query", "occlusion", "noise", "laser", "messages", "controllers"):
         assert result[phase] > 0, phase
-    assert sum(result[phase] for phase in tick_profile.PHASES) == pytest.approx(result["tick_s"], rel=0.5)
+    # the phases partition the tick: a wrapped call counted twice (or nested calls counted in two phases) would
+    # leave the remainders, physics and messages, negative
+    assert all(result[phase] >= 0 for phase in tick_profile.PHASES) and result["physics"] > 0
     assert result["real_time"] == pytest.approx(0.1 / result["tick_s"])
     # the benchmark's wrappers are gone again
     now = (spatial.pairs_within, indexed_sensors.fiducials, occlusion.occluded, keyed_noise.uniform_noise)

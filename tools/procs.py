@@ -112,9 +112,10 @@ GC_THRESHOLD = 100_000
 def fewer_gc_pauses() -> Iterator[None]:
     """Python's cyclic garbage collector, made to run about once a tick rather than dozens of times, while a loop
     that holds a world runs. A lifelike tick at n = 1000 allocates ~20,000 messages that live until the next tick,
-    so at the default threshold every tick ran ~28 young and some full collections, each of them walking every
-    live object: 15 of the sensor phase's 118 ms (`tools/bench/tick_profile.py`). The messages hold no cycles, so
-    the memory this leaves to a later collection is small. The previous thresholds come back on exit."""
+    so at the default threshold every tick ran about 28 young collections (20,000 / 700) and some full ones,
+    walking every live object: 15 of the sensor phase's 118 ms, measured with the collector off and on. The
+    messages hold no cycles, so the memory this leaves to a later collection is small. The previous thresholds
+    come back on exit."""
     previous = gc.get_threshold()
     gc.set_threshold(GC_THRESHOLD, *previous[1:])
     try:
