@@ -26,7 +26,7 @@ from msgspec import Struct
 from msgspec.structs import replace
 
 from agents.draws import uniform
-from agents.multistep import adams_bashforth
+from agents.multistep import adams_bashforth, flow_gain
 from agents.params import ControllerParams
 from agents.wire import Command, Observation, Status
 
@@ -121,6 +121,9 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
     hidden = _needed_neighbour_hidden(memory, params, lower, upper)
     memory = _sweep(obs, memory, params, hidden)
     vx, vy, state = _desired_velocity(obs, memory, params, lower, upper, hidden)
+    if state == FLOW and params.flow_gain_min < 1.0:
+        gain = flow_gain(obs.t, params.flow_gain_min, params.flow_gain_rate)
+        vx, vy = gain * vx, gain * vy
     speed = math.hypot(vx, vy)
     direction = (vx / speed, vy / speed) if state == FLOW and speed > 0.0 else memory.direction
     order = int(params.integration[2:]) if params.integration.startswith("ab") else 1

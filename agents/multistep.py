@@ -1,5 +1,6 @@
-"""Adams-Bashforth multistep weights, shared by the sorter (agents/sorter.py) and the controller's flow step
-(agents/controller.py). Plain Python: a robot process loads no numpy."""
+"""How the flow is stepped, shared by the sorter (agents/sorter.py) and the controller's flow step
+(agents/controller.py): Adams-Bashforth weights and the flow's gain schedule. Plain Python: a robot process loads
+no numpy."""
 
 from __future__ import annotations
 
@@ -19,3 +20,14 @@ def adams_bashforth(rates: tuple, order: int):
     for weight, rate in zip(weights[1:], rates[1:], strict=False):
         total = total + weight * rate
     return total
+
+
+def flow_gain(t: float, minimum: float, rate: float) -> float:
+    """The gain the flow runs at, at time `t` (s): `minimum` at the start, rising by `rate` per second to 1.
+
+    A gain common to every robot reparametrises time and leaves the flow's path, its spectrum and its sorted end
+    unchanged. It is the stiffness of the first phase that spoils a fixed-tick step: the pairs that are furthest
+    out of order exchange first, at rates up to the spread of the spectrum (about n/s for n robots a metre
+    apart), while the last close pairs take hundreds of seconds to settle at any gain.
+    """
+    return min(1.0, minimum + rate * t)

@@ -66,6 +66,11 @@ class ControllerParams:
     # K-th order Adams-Bashforth combination of its own last K desired velocities (ab2: 1.5 v_k - 0.5 v_(k-1)):
     # still local, and it keeps the ideal profile's final positions on the initial set (see README, "The model").
     integration: str = "euler"
+    # The flow runs at gain min(1, flow_gain_min + flow_gain_rate t) (agents.multistep.flow_gain): a gain common
+    # to all robots only retimes the flow. The ideal profile ramps it (rate 0.005/s) from a start that the
+    # scenario sets from its start positions where flow_gain_min is not given (world.scenario._with_flow_gain).
+    flow_gain_min: float = 1.0
+    flow_gain_rate: float = 0.0
     # The fiducial finder's specified noise (uniform, +-), which the robot knows from its data sheet; the
     # scenario copies it from the sensor parameters. Used only to unbias squared offsets (see controller).
     fiducial_range_noise: float = 0.0
@@ -96,6 +101,8 @@ class ControllerParams:
                 continue
             elif not isinstance(value, int | float) or math.isnan(value):
                 problems.append(f"controller.{name} must be a number, got {value!r}")
+            elif name == "flow_gain_min" and not 0.0 < value <= 1.0:
+                problems.append(f"controller.{name} must be in (0, 1], got {value!r}")
             elif name not in ("y0", "epsilon") and value < 0:
                 problems.append(f"controller.{name} must be >= 0, got {value!r}")
             elif name != "max_speed" and math.isinf(value):

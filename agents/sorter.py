@@ -63,7 +63,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agents.multistep import ADAMS_BASHFORTH, adams_bashforth  # noqa: F401 - also the sorter's API
+from agents.multistep import ADAMS_BASHFORTH, adams_bashforth, flow_gain  # noqa: F401 - also the sorter's API
 
 INTEGRATORS = ("euler", "qr", "ab2", "ab3", "ab4")
 
@@ -72,7 +72,8 @@ INTEGRATORS = ("euler", "qr", "ab2", "ab3", "ab4")
 # discarded fill-in of Q^T L Q is still ~1e-15, at 36 ~1e-12, at 120 the result is garbage; 4 leaves margin.
 _QR_MAX_SPREAD = 4.0
 
-Step = Callable[[np.ndarray, np.ndarray, float], tuple[np.ndarray, np.ndarray]]
+# A step of the flow by dt at a gain (the flow's rates times the gain, see `agents.multistep.flow_gain`).
+Step = Callable[[np.ndarray, np.ndarray, float, float], tuple[np.ndarray, np.ndarray]]
 
 
 # ----------------------------------------------------------------------------------------------- validation
@@ -148,6 +149,20 @@ def _check_every(every: int) -> int:
     return _check_count(every, "every", 1)
 
 
+def _gains(gain_min: float, gain_rate: float, dt: float) -> Callable[[int], float]:
+    """The gain at each step index, after checking the schedule (as ControllerParams checks it)."""
+    for name, value in (("gain_min", gain_min), ("gain_rate", gain_rate)):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if not 0.0 < gain_min <= 1.0:
+        raise ValueError(f"gain_min must be in (0, 1], got {gain_min!r}")
+    if gain_rate < 0.0:
+        raise ValueError(f"gain_rate must be >= 0, got {gain_rate!r}")
+    if gain_min == 1.0:
+        return lambda _: 1.0
+    return lambda i: flow_gain(i * dt, gain_min, gain_rate)
+
+
 def _check_count(value: int, name: str, minimum: int) -> int:
     message = f"{name} must be an integer >= {minimum}, got {value!r}"
     if isinstance(value, bool):
@@ -185,9 +200,9 @@ def _rates(b: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return db, da
 
 
-def _euler_step(b: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _euler_step(b: np.ndarray, a: np.ndarray, dt: float, gain: float) -> tuple[np.ndarray, np.ndarray]:
     db, da = _rates(b, a)
-    return b + dt * db, a + dt * da
+    return b + dt * gain * db, a + dt * gain * da
 
 
 def _adams_bashforth_stepper(order: int) -> Step:
@@ -195,8 +210,9 @@ def _adams_bashforth_stepper(order: int) -> Step:
     robots run (controller integration "abK"), so the two can be compared exactly."""
     history: list[tuple[np.ndarray, np.ndarray]] = []
 
-    def step(b: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        history.insert(0, _rates(b, a))
+    def step(b: np.ndarray, a: np.ndarray, dt: float, gain: float) -> tuple[np.ndarray, np.ndarray]:
+        db, da = _rates(b, a)
+        history.insert(0, (gain * db, gain * da))
         del history[order:]
         db = adams_bashforth(tuple(rate[0] for rate in history), order)
         da = adams_bashforth(tuple(rate[1] for rate in history), order)
@@ -205,9 +221,11 @@ def _adams_bashforth_stepper(order: int) -> Step:
     return step
 
 
-def _qr_step(b: np.ndarray, a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _qr_step(b: np.ndarray, a: np.ndarray, dt: float, gain: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exact flow over dt at `gain`, which is the exact flow over gain * dt."""
     if b.size == 1:
         return b.copy(), a.copy()
+    dt = gain * dt
     # Gershgorin bound on lambda_max - lambda_min: cheap, and never below the true spread.
     radius = np.concatenate((np.abs(a), np.zeros(1))) + np.concatenate((np.zeros(1), np.abs(a)))
     spread = float(np.max(b + radius) - np.min(b - radius))
@@ -236,27 +254,44 @@ def _qr_substep(b: np.ndarray, a: np.ndarray, h: float) -> tuple[np.ndarray, np.
 
 
 def integrate(
-    b0: ArrayLike, a0: ArrayLike, *, dt: float, steps: int, integrator: str = "euler"
+    b0: ArrayLike,
+    a0: ArrayLike,
+    *,
+    dt: float,
+    steps: int,
+    integrator: str = "euler",
+    gain_min: float = 1.0,
+    gain_rate: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run the sorter for `steps` steps of size `dt` and return the final (b, a).
 
     b0: the n >= 1 values to sort. a0: the off-diagonal, a scalar (broadcast to n-1 entries) or n-1 values, or
     n values of which the last is ignored (the paper's Fig. 2 lists n of them; H has only n-1). integrator:
     "euler" (the paper's forward Euler), "qr" (exact, spectrum-preserving) or "ab2"/"ab3"/"ab4" (Adams-Bashforth
-    of that order). A diverging
-    Euler run (dt too large) returns non-finite values rather than raising.
+    of that order). gain_min, gain_rate: the flow runs at gain min(1, gain_min + gain_rate t), t = step * dt
+    (the controller's flow_gain_min and flow_gain_rate). A diverging Euler run (dt too large) returns non-finite
+    values rather than raising.
     """
     b = _as_b(b0)
     a = _as_a(a0, b.size)
     dt_value, steps_value, step = _check_run(dt, steps, integrator)
+    gains = _gains(gain_min, gain_rate, dt_value)
     with np.errstate(over="ignore", invalid="ignore"):
-        for _ in range(steps_value):
-            b, a = step(b, a, dt_value)
+        for i in range(steps_value):
+            b, a = step(b, a, dt_value, gains(i))
     return b, a
 
 
 def trajectory(
-    b0: ArrayLike, a0: ArrayLike, *, dt: float, steps: int, integrator: str = "euler", every: int = 1
+    b0: ArrayLike,
+    a0: ArrayLike,
+    *,
+    dt: float,
+    steps: int,
+    integrator: str = "euler",
+    every: int = 1,
+    gain_min: float = 1.0,
+    gain_rate: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run the sorter and return (times, b history, a history) for plotting.
 
@@ -267,6 +302,7 @@ def trajectory(
     a = _as_a(a0, b.size)
     dt_value, steps_value, step = _check_run(dt, steps, integrator)
     every_value = _check_every(every)
+    gains = _gains(gain_min, gain_rate, dt_value)
     recorded = list(range(0, steps_value + 1, every_value))
     if recorded[-1] != steps_value:
         recorded.append(steps_value)
@@ -276,7 +312,7 @@ def trajectory(
     row = 1
     with np.errstate(over="ignore", invalid="ignore"):
         for i in range(1, steps_value + 1):
-            b, a = step(b, a, dt_value)
+            b, a = step(b, a, dt_value, gains(i - 1))
             if row < len(recorded) and recorded[row] == i:
                 b_hist[row], a_hist[row] = b, a
                 row += 1
@@ -314,11 +350,18 @@ def sorter_to_robots(b: ArrayLike, a: ArrayLike) -> tuple[np.ndarray, np.ndarray
 
 
 def robot_flow(
-    x0_by_rank: ArrayLike, yp0_by_rank: ArrayLike, *, dt: float, steps: int, integrator: str = "euler"
+    x0_by_rank: ArrayLike,
+    yp0_by_rank: ArrayLike,
+    *,
+    dt: float,
+    steps: int,
+    integrator: str = "euler",
+    gain_min: float = 1.0,
+    gain_rate: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run the ideal robot controller (Eq. 5-9 in rank terms) and return the final (x, y') by rank."""
     b0, a0 = robots_to_sorter(x0_by_rank, yp0_by_rank)
-    b, a = integrate(b0, a0, dt=dt, steps=steps, integrator=integrator)
+    b, a = integrate(b0, a0, dt=dt, steps=steps, integrator=integrator, gain_min=gain_min, gain_rate=gain_rate)
     return sorter_to_robots(b, a)
 
 
@@ -330,12 +373,16 @@ def robot_flow_trajectory(
     steps: int,
     integrator: str = "euler",
     every: int = 1,
+    gain_min: float = 1.0,
+    gain_rate: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """As `robot_flow`, returning (times, x history by rank, y' history by rank); row 0 is the initial state.
 
     Column r-1 of each history is rank r; the rank-1 column of the y' history is all zeros.
     """
     b0, a0 = robots_to_sorter(x0_by_rank, yp0_by_rank)
-    times, b_hist, a_hist = trajectory(b0, a0, dt=dt, steps=steps, integrator=integrator, every=every)
+    times, b_hist, a_hist = trajectory(
+        b0, a0, dt=dt, steps=steps, integrator=integrator, every=every, gain_min=gain_min, gain_rate=gain_rate
+    )
     yp_hist = np.concatenate((np.zeros((len(times), 1)), a_hist[:, ::-1]), axis=1)
     return times, b_hist[:, ::-1].copy(), yp_hist

@@ -146,3 +146,23 @@ def test_sim_refuses_bad_input_with_exit_2(argv: list[str], tmp_path: Path) -> N
     )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() and "Traceback" not in proc.stderr
+
+
+def test_the_ideal_flow_starts_at_a_gain_set_by_the_spread_of_the_start() -> None:
+    # Stiffness is tick x gain x spread: 64 robots a metre apart (spread 63 m) start at 0.05 / (0.005 x 63).
+    wide = sc.load("random", robots=64, seed=1, profile="ideal").profile.controller
+    assert wide.flow_gain_min == pytest.approx(sc.FLOW_STIFFNESS / (0.005 * 63))
+    assert wide.flow_gain_rate > 0
+    for narrow in (sc.load("paper-a", profile="ideal"), sc.load("random", robots=8, seed=1, profile="ideal")):
+        assert narrow.profile.controller.flow_gain_min == 1.0
+    assert sc.load("random", robots=64, seed=1, profile="lifelike").profile.controller.flow_gain_min == 1.0
+    given = sc.from_dict(
+        {**BASE, "robots": [{"id": 1, "x": 0.0}, {"id": 2, "x": 90.0}], "controller": {"flow_gain_min": 0.7}},
+        profile="ideal",
+    )
+    assert given.profile.controller.flow_gain_min == 0.7
+
+
+@pytest.mark.parametrize("value", [0, 1.5, -0.1])
+def test_a_flow_gain_outside_zero_to_one_is_refused(value: float) -> None:
+    assert "controller.flow_gain_min must be in (0, 1]" in problems({**BASE, "controller": {"flow_gain_min": value}})

@@ -35,11 +35,16 @@ def run_with_trajectory(scenario: sc.Scenario) -> tuple[RunSummary, np.ndarray, 
     return report, np.asarray(xs), np.asarray(ys)
 
 
-def flow(scenario: sc.Scenario, steps: int, integrator: str) -> tuple[np.ndarray, np.ndarray]:
-    """The sorter's flow (Eq. 5-9 in rank order) from the scenario's start, one row per tick after the start."""
+def flow(scenario: sc.Scenario, steps: int, integrator: str, *, gain: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The sorter's flow (Eq. 5-9 in rank order) from the scenario's start, one row per tick after the start, at
+    the controller's gain (or, gain=False, at gain 1)."""
     x0 = [r.x for r in scenario.robots]
     yp0 = np.full(scenario.n, scenario.initial_offset + scenario.epsilon)
-    _, x, yp = sorter.robot_flow_trajectory(x0, yp0, dt=scenario.profile.world.tick, steps=steps, integrator=integrator)
+    controller = scenario.profile.controller
+    schedule = {"gain_min": controller.flow_gain_min, "gain_rate": controller.flow_gain_rate} if gain else {}
+    _, x, yp = sorter.robot_flow_trajectory(
+        x0, yp0, dt=scenario.profile.world.tick, steps=steps, integrator=integrator, **schedule
+    )
     return x[1:], yp[1:]
 
 
@@ -63,6 +68,21 @@ def test_ideal_sorts_any_permutation_and_is_the_flow(n: int, seed: int) -> None:
     x_flow, yp_flow = flow(scenario, len(xs), scenario.profile.controller.integration)
     assert np.max(np.abs(xs - x_flow)) < 0.01
     assert np.max(np.abs(ys[:, 1:] - scenario.y0 - yp_flow[:, 1:])) < 0.01
+
+
+def test_ideal_robots_run_the_flow_at_the_gain_they_are_given() -> None:
+    # The gain the robots multiply their velocities by is the sorter's, tick for tick: a world run at a ramped
+    # gain is the sorter's AB4 flow at that gain, not the flow at gain 1.
+    data = {**sc.read("random"), "controller": {"flow_gain_min": 0.5}}
+    scenario = sc.from_dict(data, profile="ideal", robots=6, seed=5, max_time=8.0)
+    controller = scenario.profile.controller
+    assert (controller.flow_gain_min, controller.flow_gain_rate) == (0.5, 0.005)
+    _, xs, ys = run_with_trajectory(scenario)
+    x_flow, yp_flow = flow(scenario, len(xs), controller.integration)
+    assert np.max(np.abs(xs - x_flow)) < 1e-9
+    assert np.max(np.abs(ys[:, 1:] - scenario.y0 - yp_flow[:, 1:])) < 1e-9
+    x_fast, _ = flow(scenario, len(xs), controller.integration, gain=False)
+    assert np.max(np.abs(xs - x_fast)) > 1.0
 
 
 def test_ideal_sorts_sixteen_robots_at_the_default_tick() -> None:
@@ -160,9 +180,11 @@ def test_summary_dict_is_the_json_and_reads_back() -> None:
 
 
 def test_a_non_finite_command_is_dropped_and_logged_not_a_crash():
-    # 100 ideal robots overflow the AB4 step at 5 ms (README, "Profiles"): at tick 61 a controller sends inf.
+    # 100 ideal robots overflow the AB4 step at 5 ms at gain 1 (README, "Profiles"): at tick 61 a controller
+    # sends inf. (The gain the scenario would start them at, 0.1, keeps them finite.)
     log = io.StringIO()
-    scenario = sc.load("random", robots=100, profile="ideal", seed=1, max_time=0.4)
+    data = {**sc.read("random"), "controller": {"flow_gain_min": 1.0}}
+    scenario = sc.from_dict(data, robots=100, profile="ideal", seed=1, max_time=0.4)
     report = simulate(scenario, log=log)
     assert report.ticks == 80 and not report.converged
     assert "fallin sim: dropped a non-finite command (1 so far)" in log.getvalue()

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from agents import sorter
 from tools import cli
+from world import scenario as sc
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -171,6 +172,45 @@ def test_ab4_keeps_the_set_of_twenty_four_robots_where_ab2_drifts() -> None:
     assert drift["ab4"] < 0.005 < 0.03 < drift["ab2"]
 
 
+def test_a_flow_gain_only_retimes_the_exact_flow() -> None:
+    # A gain common to every robot multiplies all rates alike, so the exact flow at a ramped gain over N steps
+    # is the exact flow over the flow time the gains add up to.
+    b0, a0, dt, steps = np.array(FIG2_B0), 0.5, 0.01, 300
+    b, a = sorter.integrate(b0, a0, dt=dt, steps=steps, integrator="qr", gain_min=0.2, gain_rate=0.5)
+    flow_time = sum(sorter.flow_gain(i * dt, 0.2, 0.5) * dt for i in range(steps))
+    assert 0.2 * steps * dt < flow_time < steps * dt
+    b_exact, a_exact = sorter.integrate(b0, a0, dt=flow_time, steps=1, integrator="qr")
+    np.testing.assert_allclose(b, b_exact, atol=1e-9)
+    np.testing.assert_allclose(a, a_exact, atol=1e-9)
+    b_fast, _ = sorter.integrate(b0, a0, dt=dt, steps=steps, integrator="qr")
+    assert np.max(np.abs(b_fast - b)) > 0.1
+
+
+@settings(max_examples=6, deadline=None)
+@given(n=st.integers(2, 64), seed=st.integers(0, 10**6))
+@example(n=64, seed=1)
+@example(n=64, seed=3)
+def test_the_ideal_profile_keeps_the_set_to_a_centimetre_up_to_64_robots(n: int, seed: int) -> None:
+    # The robots' own scheme (AB4 on the default 5 ms tick), at the gain the scenario starts it at. At gain 1,
+    # 32 robots end 0.9-1.6 cm off, 48 robots 19-25 cm and 64 robots 1-1.6 m, not all sorted (seeds 1-3); with
+    # the gain 0.02 cm at 32, 0.09 cm at 48 and at most 0.57 cm at 64 over seeds 1-20 (docs/controller.md).
+    scenario = sc.load("random", robots=n, seed=seed, profile="ideal")
+    controller, tick = scenario.profile.controller, scenario.profile.world.tick
+    x0 = [r.x for r in scenario.robots]
+    x, yp = sorter.robot_flow(
+        x0,
+        scenario.initial_offset + scenario.epsilon,
+        dt=tick,
+        steps=round(600.0 / tick),
+        integrator=controller.integration,
+        gain_min=controller.flow_gain_min,
+        gain_rate=controller.flow_gain_rate,
+    )
+    assert np.all(np.diff(x) > 0), x
+    assert np.max(np.abs(x - np.sort(x0))) < 0.01
+    assert np.max(np.abs(yp)) < 1e-3
+
+
 def test_rates_and_small_cases() -> None:
     db, da = sorter.toda_rates([3.0, 1.0, 6.0], [0.5, -2.0])
     assert np.allclose(db, [2 * 0.25, 2 * (4.0 - 0.25), -2 * 4.0])
@@ -289,6 +329,23 @@ def test_bad_inputs_raise(kwargs: dict[str, object], message: str) -> None:
     for function in (sorter.integrate, sorter.trajectory):
         with pytest.raises(ValueError, match=message):
             function(args["b0"], args["a0"], dt=args["dt"], steps=args["steps"], integrator=args["integrator"])
+
+
+@pytest.mark.parametrize(
+    ("gain", "message"),
+    [
+        ({"gain_min": 0.0}, "gain_min must be in \\(0, 1\\]"),
+        ({"gain_min": 1.5}, "gain_min must be in \\(0, 1\\]"),
+        ({"gain_min": float("nan")}, "gain_min must be a finite number"),
+        ({"gain_min": "0.5"}, "gain_min must be a finite number"),
+        ({"gain_rate": -1.0}, "gain_rate must be >= 0"),
+        ({"gain_rate": float("inf")}, "gain_rate must be a finite number"),
+    ],
+)
+def test_bad_gain_schedules_raise(gain: dict[str, object], message: str) -> None:
+    for function in (sorter.integrate, sorter.trajectory):
+        with pytest.raises(ValueError, match=message):
+            function(FIG2_B0, 0.001, dt=0.005, steps=10, **gain)
 
 
 def test_bad_inputs_raise_elsewhere() -> None:

@@ -284,10 +284,14 @@ def test_claim_reply_carries_infinite_max_speed():
 @pytest.mark.parametrize("p", [LIFELIKE, IDEAL, replace(LIFELIKE, max_speed=3)], ids=["lifelike", "ideal", "int"])
 def test_params_round_trip(p):
     data = params_to_dict(p)
-    assert set(data) == set(vars(ControllerParams())) - {"name"}  # the paper's controller goes unnamed (v1 bytes)
+    # The paper's controller goes unnamed, and gain 1 throughout unsaid (the bytes of wire version 1).
+    assert set(data) == set(vars(ControllerParams())) - {"name", "flow_gain_min", "flow_gain_rate"}
     assert params_from_dict(data) == p
     named = params_to_dict(replace(p, name="exchange"))
     assert named["name"] == "exchange" and params_from_dict(named) == replace(p, name="exchange")
+    ramped = replace(p, flow_gain_min=0.25, flow_gain_rate=0.005)
+    assert params_from_dict(params_to_dict(ramped)) == ramped
+    assert params_to_dict(ramped)["flow_gain_min"] == 0.25
     assert params_from_dict(json.loads(json.dumps(data, allow_nan=False))) == p
 
 

@@ -121,6 +121,7 @@ def ideal_profile() -> Profile:
             dispersal_duration=0.0,
             collision_avoidance=False,
             integration="ab4",
+            flow_gain_rate=0.005,
         ),
         convergence=ConvergenceParams(speed=0.01, hold=1.0),
     )

@@ -33,6 +33,9 @@ from world.params import (  # noqa: F401 - re-exported: scenarios and their para
     lifelike_profile,
 )
 
+# The largest tick x gain x spread of the start positions that a ramped flow starts at (`_with_flow_gain`).
+FLOW_STIFFNESS = 0.05
+
 
 class ScenarioError(ValueError):
     """A scenario that cannot be run, with a message a user can act on."""
@@ -132,6 +135,7 @@ def from_dict(
     top = _top_level(data, problems, profile=profile, seed=seed, max_time=max_time)
     chosen = _profile(data, top["profile"], top["y0"], top["epsilon"], problems, controller)
     specs = _robots(data, robots, top["seed"], problems)
+    chosen = _with_flow_gain(chosen, specs, data)
     if specs and top["initial_offset"] + top["epsilon"] == 0.0:
         problems.append("initial_offset + epsilon is 0: every y' starts at 0 and the flow never moves")
     if problems:
@@ -212,6 +216,25 @@ def _profile(
     if not 2 <= sensors.laser_samples <= MAX_LASER_SAMPLES:
         problems.append(f"sensors.laser_samples must be in [2, {MAX_LASER_SAMPLES}], got {sensors.laser_samples}")
     return Profile(name=name, **sections)
+
+
+def _with_flow_gain(profile: Profile, specs: tuple[RobotSpec, ...], data: dict[str, Any]) -> Profile:
+    """`profile` with the flow's starting gain set from the spread of the start positions, where the profile
+    ramps its gain (controller.flow_gain_rate > 0) and the scenario does not set controller.flow_gain_min.
+
+    The flow's fastest rates, in its first phase, are about the spread of its spectrum, which is the spread of
+    the start positions: the step of a tick is stiff in proportion to tick x gain x spread. FLOW_STIFFNESS is
+    the largest that keeps the ideal profile's final set within 1 cm for n up to 64 (docs/controller.md).
+    """
+    controller = profile.controller
+    overrides = data.get("controller")
+    if controller.flow_gain_rate <= 0.0 or len(specs) < 2:
+        return profile
+    if isinstance(overrides, dict) and "flow_gain_min" in overrides:
+        return profile
+    spread = max(s.x for s in specs) - min(s.x for s in specs)
+    gain = min(1.0, FLOW_STIFFNESS / (profile.world.tick * spread))
+    return replace(profile, controller=replace(controller, flow_gain_min=gain))
 
 
 def _replaced(base: Any, values: dict[str, Any], problems: list[str]) -> Any:
