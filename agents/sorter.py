@@ -35,6 +35,10 @@ Two integrators:
   dt = 0.005 end 13 cm off their set with AB2, 1 cm with AB4. AB3 is no better than AB2 on this flow
   (measured): its error constant on the flow's oscillating modes is as large.
 
+Every integrator takes a gain schedule (`gain_min`, `gain_rate`: `agents.multistep.flow_gain`), the one the
+ideal robots multiply their flow velocities by. A gain common to all of H's entries only retimes the flow; it
+keeps a fixed-step scheme off the stiff first phase of a wide spectrum (docs/controller.md).
+
 Robots
 ------
 Robots are ranked 1..n and the goal is x_1 < x_2 < ... < x_n (rank 1 leftmost). Because the sorter puts the
