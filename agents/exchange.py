@@ -17,10 +17,11 @@ exact while it touches nobody.
 Agreeing without talking. Both robots of a pair must decide to swap at the same tick, from what each sees of
 the other. Decisions are taken only at instants t = k * DECIDE_EVERY (every robot has the clock), and at
 instant k only the pairs (r, r + 1) with r = k mod 2 may swap, so no robot is asked by both neighbours at once.
-A pair swaps when each has stood still in its slot for half a STILL_WINDOW, each has seen the other for the
-whole window with the range between them unchanged (the range, not the bearing: both measure it alike, to
-+-1.5 cm, so they come to the same answer) and at a resting height (a robot in a lane is busy, even when
-traffic holds it still), and they are out of order by more than MIN_GAP. A robot that decided starts with a
+A pair swaps when each has seen the other for the whole STILL_WINDOW with the range between them unchanged
+(the range, not the bearing: both measure it alike, to +-1.5 cm, so they come to the same answer), both
+averaged at a resting height over those readings (a robot in a lane is busy, even when traffic holds it
+still), and they are out of order by more than MIN_GAP. Each test is one both take on the same quantities:
+a robot that is resting or still coming down into its slot decides as its partner sees it. A robot that decided starts with a
 LUNGE along x, so that its other neighbour sees it move at the next instant; on its way it climbs, travels,
 and sways while it waits above the partner's column. Should one of the pair still decide alone, it finds the
 other still in the slot it came for, or leaving for somewhere else, and goes back (`undo`) by the other lane
@@ -53,10 +54,10 @@ from agents.wire import Command, Fiducial, Observation, Status
 DECIDE_EVERY = 1.0  # s between decision instants, pairs of one parity at a time: long enough for a robot
 # that decided at one instant to be seen moving at the next (its LUNGE takes 0.35 s)
 STILL_WINDOW = 2.5  # s a partner must be seen standing still before a swap (a busy robot is seen moving sooner)
-STILL_TOLERANCE = 0.05  # m: largest spread of the range over the window that counts as still (noise: 0.03)
-RESTING_MARGIN = 0.3  # m: a neighbour seen this close to the band or beyond a lookout's edge may be at rest
+STILL_TOLERANCE = 0.05  # m: largest spread of the range over the window that counts as still
+SMOOTH = 5  # readings (0.5 s) in each running mean of the range whose spread is judged (noise: about 0.015)
+RESTING_MARGIN = 0.3  # m: a neighbour seen this close to the band may be at rest
 MIN_GAP = 0.3  # m: a pair closer than this is not judged out of order
-ANCHOR = 0.05  # m a robot may move along x and still count as standing still
 IN_SLOT = 0.03  # m: x error that counts as standing in the slot
 HEIGHT_AT_MOST = 8.0  # s a resting robot may try to reach a new height before it settles for the nearest one
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
@@ -70,16 +71,20 @@ DESCEND_AT_MOST = 10.0  # s
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
+# One sighting of a neighbour: (t, its x in my odometry frame, range, its y, my own y).
+Reading = tuple[float, float, float, float, float]
+
+
 class View(Struct, frozen=True):
     """What a robot has seen of one neighbour since it came into sight: recent readings (the neighbour's x
     in my odometry frame, range, and its y), whether it was last seen still and in order, and where it was
     last seen before it was hidden."""
 
     since: float | None = None
-    readings: tuple[tuple[float, float, float, float], ...] = ()  # (t, x, range, y), oldest first
+    readings: tuple[Reading, ...] = ()  # oldest first
     settled: bool = False
     hidden_since: float | None = None
-    last: tuple[tuple[float, float, float, float], ...] = ()  # the last readings before it was hidden
+    last: tuple[Reading, ...] = ()  # the last readings before it was hidden
 
 
 class Memory(Struct, frozen=True):
@@ -104,8 +109,6 @@ class Memory(Struct, frozen=True):
     lead: float = 0.0  # how far short of the new column (signed along the way) it waits for the partner
     undone: bool = False  # on its way back to the slot it gave up: no partner to wait for
     phase_since: float = 0.0
-    settled_since: float | None = None  # standing still in the slot since
-    anchor: float | None = None  # the x where it stands still
     lower: View = View()
     upper: View = View()
     seen_lower: bool = False
@@ -143,8 +146,7 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
         seen_upper=memory.seen_upper or upper is not None,
         upper_exists=memory.upper_exists or any(f.id > memory.robot for f in obs.fiducials),
     )
-    memory = _settle(obs, memory)
-    if memory.phase == REST:
+    if memory.phase in (REST, DESCEND):
         memory = _decide(obs, memory, params)
     if memory.phase == REST:
         memory = _hop(obs, memory, params)
@@ -188,51 +190,46 @@ def _look(view: View, reading: Fiducial | None, obs: Observation, x: float, side
     angle = obs.heading + reading.bearing
     dx = reading.range * math.cos(angle)
     recent = tuple(r for r in view.readings if r[0] > obs.t - STILL_WINDOW - 1e-9)
-    readings = (*recent, (obs.t, x + dx, reading.range, obs.y + reading.range * math.sin(angle)))
+    readings = (*recent, (obs.t, x + dx, reading.range, obs.y + reading.range * math.sin(angle), obs.y))
     since = view.since if view.since is not None else obs.t
     still = _still(readings, since, obs.t)
     settled = view.settled if still is None else still and dx * side > MIN_GAP
     return View(since=since, readings=readings, settled=settled, hidden_since=None, last=view.last)
 
 
-def _still(readings: tuple[tuple[float, float, float, float], ...], since: float, now: float) -> bool | None:
+def _still(readings: tuple[Reading, ...], since: float, now: float) -> bool | None:
     """Did the distance between the two stay put over the whole window? None while the window is not yet
-    full. Judged on the spread of the range, which both robots of a pair measure alike to +-1.5 cm (the
-    bearing's noise, 3 degrees, would make them disagree), so that the two come to the same answer; the
-    spread, not a mean, so that a robot swaying or backing off and on counts as moving."""
-    if now - since < STILL_WINDOW - 1e-9 or len(readings) < 3:
+    full. Judged on the range, which both robots of a pair measure alike to +-1.5 cm (the bearing's noise,
+    3 degrees, would make them disagree), by the spread of its running means over SMOOTH readings: a spread,
+    not one mean, so that a robot swaying or backing off and on counts as moving; of running means, so that
+    the two robots' answers differ by about a centimetre of noise, not by the 3 cm between the extremes of
+    two sets of raw readings (a range that changed by 3-5 cm, as a resting robot's last centimetres of
+    height do, made one decide and the other not)."""
+    if now - since < STILL_WINDOW - 1e-9 or len(readings) < SMOOTH:
         return None
     ranges = [r[2] for r in readings]
-    return max(ranges) - min(ranges) < STILL_TOLERANCE
+    means = [sum(ranges[i : i + SMOOTH]) / SMOOTH for i in range(len(ranges) - SMOOTH + 1)]
+    return max(means) - min(means) < STILL_TOLERANCE
 
 
 def resting_height(y: float, params: ControllerParams) -> bool:
     """Could a robot seen at mean height `y` be at rest? Resting robots stand in the band or at a lookout;
-    one in a lane, or between, is on its way somewhere, even when traffic holds it still."""
+    one in a lane, or between, is on its way somewhere, even when traffic holds it still. The lookouts' edge
+    is halfway to the outer lane: a partner at a lookout 24 m off is seen 0.3 m low now and then (the
+    bearing's noise), and taken for one in a lane, while it takes itself, exactly, for one at rest."""
     offset = abs(y - params.y0)
-    return offset < REST_BAND + RESTING_MARGIN or offset > motion.LOOKOUT - RESTING_MARGIN
-
-
-def _settle(obs: Observation, memory: Memory) -> Memory:
-    """Start or stop the clock of standing still in the slot, in x (a resting robot may change height). A
-    robot offers to swap once it has stood so for half a STILL_WINDOW, and its partner once it saw the range
-    between them unchanged for the whole window: so whoever passes the partner's test passes its own, and
-    the two agree."""
-    anchor = memory.anchor
-    if memory.phase != REST or abs(memory.x - memory.slot) > IN_SLOT:
-        return replace(memory, settled_since=None, anchor=None) if anchor is not None else memory
-    if anchor is None or abs(memory.x - anchor) > ANCHOR:
-        return replace(memory, settled_since=obs.t, anchor=memory.x)
-    return memory
+    return offset < REST_BAND + RESTING_MARGIN or offset > (motion.OUTER + motion.LOOKOUT) / 2
 
 
 def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
-    """At a decision instant, swap slots with this instant's partner if the two stand still out of order,
-    the partner at a resting height."""
+    """At a decision instant, swap slots with this instant's partner if the range between the two stayed
+    put over the window, they are out of order, and both were at a resting height. Every test is one both
+    robots of the pair take on the same quantities (the range, and the two heights averaged over the same
+    readings), so that they come to the same answer: a robot does not also ask that it stood still itself,
+    which its partner may not see (a descent far off along x barely changes the range), and a robot still
+    coming down into its slot decides like one at rest, as its partner sees it at a resting height."""
     instant = math.floor(obs.t / DECIDE_EVERY + 1e-6)
-    if abs(obs.t - instant * DECIDE_EVERY) > 1e-6 or memory.settled_since is None:
-        return memory
-    if obs.t - memory.settled_since < STILL_WINDOW / 2:
+    if abs(obs.t - instant * DECIDE_EVERY) > 1e-6:
         return memory
     side = 1 if (instant - memory.robot) % 2 == 0 else -1
     view = memory.upper if side > 0 else memory.lower
@@ -241,7 +238,8 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     count = len(view.readings)
     dx = sum(r[1] for r in view.readings) / count - memory.x
     partner_y = sum(r[3] for r in view.readings) / count
-    if dx * side >= -MIN_GAP or not resting_height(partner_y, params):
+    own_y = sum(r[4] for r in view.readings) / count
+    if dx * side >= -MIN_GAP or not (resting_height(partner_y, params) and resting_height(own_y, params)):
         return memory
     lane = motion.lane_y(params, memory.rest_y or 0.0, dx < 0.0)
     return replace(
