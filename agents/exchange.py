@@ -33,9 +33,9 @@ of order) has been hidden for HOP_AFTER seconds moves to another height in the b
 or below the lanes, which opens other lines of sight; lookouts too are spread over a depth, so that robots
 at a lookout do not stand in one row.
 
-Limits (measured, docs/controller.md): it sorts all lifelike 8-robot runs of the evaluation seeds and 9 or 10
-of 10 at 16 robots, ending within 0.1-0.2 m of the initial set, untouched; a failure still ends with two
-robots claiming one slot.
+Limits (measured, docs/controller.md): it sorts all lifelike 8- and 16-robot runs of the evaluation seeds,
+ending within 0.1-0.2 m of the initial set, untouched, and 1 of 5 at 32 robots in 900 s; a robot still
+decides alone now and then, and undoes.
 """
 
 from __future__ import annotations
