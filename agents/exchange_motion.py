@@ -36,6 +36,7 @@ REST, CLIMB, TRAVEL, WAIT, DESCEND = "rest", "climb", "travel", "wait", "descend
 REST_BAND = 0.6  # m: resting heights are within this of the line
 INNER, OUTER = 1.2, 1.8  # m: the lanes of each side, 0.6 m apart (a body is 0.38 m wide)
 LOOKOUT = 2.6  # m: the resting height above or below the lanes from which a robot looks over the band
+LOOKOUT_DEPTH = 2.4  # m: lookout heights run from LOOKOUT this far out
 AT_HEIGHT = 0.1  # m: y error that counts as being at a lane or resting height
 CORRIDOR = 0.35  # m: half-width of the path the laser keeps clear; climbing and descending robots give way
 LANE_CORRIDOR = 0.22  # m: the same in a lane (and switching lanes), narrower, so that a lane never waits for a
@@ -50,8 +51,9 @@ LUNGE_TIME, LUNGE_GAIN = 0.35, 5.0  # s and 1/s of that first move (it covers ab
 BACK_UP_TO = 0.5  # m: a resting robot backs up for moves this short rather than turn round (blind)
 TURN_FIRST = math.radians(20.0)  # a robot turns on the spot until this close to its direction, before moving
 WAIT_SWAY, WAIT_PERIOD = 0.4, 2.0  # m/s and s of the sway of a waiting robot (+-0.13 m)
-WAIT_LEAD = 0.6  # m short of its new column at which a robot waits in a lane its partner must cross: the
-# waiting body ends 0.38 m from the column, outside the CORRIDOR the partner's climb keeps clear
+WAIT_LEAD = 0.9  # m short of its new column at which a robot waits in a lane its partner must cross: the
+# waiting body ends 0.68 m from the column even when it sways toward it (at 0.6 m the partner, turning into
+# the lane, touched it)
 APPROACH_SPEED = 0.2  # m/s added to the proportional speed along a lane, so that a robot arrives
 BLOCKED_BACK = 0.2  # m/s a blocked robot backs off for half a second every WAIT_PERIOD
 
