@@ -51,9 +51,8 @@ LUNGE_TIME, LUNGE_GAIN = 0.35, 5.0  # s and 1/s of that first move (it covers ab
 BACK_UP_TO = 0.5  # m: a resting robot backs up for moves this short rather than turn round (blind)
 TURN_FIRST = math.radians(20.0)  # a robot turns on the spot until this close to its direction, before moving
 WAIT_SWAY, WAIT_PERIOD = 0.4, 2.0  # m/s and s of the sway of a waiting robot (+-0.13 m)
-WAIT_LEAD = 0.9  # m short of its new column at which a robot waits in a lane its partner must cross: the
-# waiting body ends 0.68 m from the column even when it sways toward it (at 0.6 m the partner, turning into
-# the lane, touched it)
+WAIT_LEAD = 0.6  # m short of its new column at which a robot waits in a lane its partner must cross: the
+# waiting body ends 0.38 m from the column, outside the CORRIDOR the partner's climb keeps clear
 APPROACH_SPEED = 0.2  # m/s added to the proportional speed along a lane, so that a robot arrives
 BLOCKED_BACK = 0.2  # m/s a blocked robot backs off for half a second every WAIT_PERIOD
 

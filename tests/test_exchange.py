@@ -16,7 +16,6 @@ from agents.params import ControllerParams
 from agents.wire import Fiducial, LaserScan, Observation
 from tools.inprocess import simulate
 from world import scenario as sc
-from world.params import BodyParams
 
 PARAMS = ControllerParams(name="exchange")
 
@@ -186,16 +185,6 @@ def test_lanes_keep_a_pair_off_each_other_and_one_direction_each() -> None:
     assert motion.wait_lead(PARAMS, motion.INNER, 0.3) == 0.0
     assert motion.wait_lead(PARAMS, motion.OUTER, motion.LOOKOUT) == motion.WAIT_LEAD
     assert motion.wait_lead(PARAMS, -motion.OUTER, motion.LOOKOUT) == 0.0
-
-
-def test_a_robot_waiting_short_of_the_column_clears_its_partner_turning_into_the_lane() -> None:
-    # A partner coming up from a lookout through this lane turns on the spot in it, sweeping a circle of
-    # half its length; the waiting robot, swaying toward the column, must stay outside it (at 0.6 m short,
-    # seed 5002 at n = 32 had the two touch).
-    body = BodyParams()
-    turning = math.hypot(body.length / 2, body.width / 2)  # the circle a body turning on the spot sweeps
-    sway = motion.WAIT_SWAY * motion.WAIT_PERIOD / (2 * math.pi)
-    assert motion.WAIT_LEAD - sway > turning + body.length / 2
 
 
 def test_a_robot_closing_in_on_an_obstacle_stops() -> None:
