@@ -21,17 +21,16 @@ A pair swaps when each has seen the other for the whole STILL_WINDOW with the ra
 (the range, not the bearing: both measure it alike, to +-1.5 cm, so they come to the same answer), both
 averaged at a resting height over those readings (a robot in a lane is busy, even when traffic holds it
 still), and they are out of order by more than MIN_GAP. Each test is one both take on the same quantities:
-a robot that is resting or still coming down into its slot decides as its partner sees it. A robot that
-decided starts with a LUNGE along x, so that its other neighbour sees it move at the next instant; on its way
-it climbs, travels, and sways while it waits above the partner's column. Should one of the pair still decide
-alone, it finds the other still in the slot it came for, or leaving for somewhere else, and goes back (`undo`)
-by the other lane of its side: the set stays whole.
+a robot that is resting or still coming down into its slot decides as its partner sees it. A robot that decided starts with a
+LUNGE along x, so that its other neighbour sees it move at the next instant; on its way it climbs, travels,
+and sways while it waits above the partner's column. Should one of the pair still decide alone, it finds the
+other still in the slot it came for, or leaving for somewhere else, and goes back (`undo`) by the other lane
+of its side: the set stays whole.
 
 Resting heights. The robots rest off the line, at heights in +-REST_BAND spread by rank, so that lines of
 sight run between bodies. A robot whose neighbour it must still see (never seen, or last seen moving or out
 of order) has been hidden for HOP_AFTER seconds moves to another height in the band, or to a lookout above
-or below the lanes, which opens other lines of sight; lookouts too are spread over a depth, so that robots
-at a lookout do not stand in one row.
+or below the lanes, which opens other lines of sight.
 
 Limits (measured, docs/controller.md): it sorts all lifelike 8- and 16-robot runs of the evaluation seeds,
 ending within 0.1-0.2 m of the initial set, untouched, and 1 of 5 at 32 robots in 900 s; a robot still
@@ -282,10 +281,7 @@ def _new_height(memory: Memory, now: float) -> Memory:
     lookout goes to the band or stays at it, and never crosses all four lanes to the other one."""
     choice = keyed_uniform(memory.seed, memory.robot, memory.draws, -1.5, 1.5)
     side = memory.rest_y if memory.rest_y is not None and abs(memory.rest_y) > REST_BAND else choice
-    # At a lookout, a height of its own within LOOKOUT_DEPTH: robots at one height stand in a row, and each
-    # hides its row neighbours' lines of sight along it (at n = 32 two thirds of the team end at a lookout).
-    lookout = motion.LOOKOUT + motion.LOOKOUT_DEPTH * (abs(choice) - 0.5)
-    rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(lookout, side)
+    rest_y = 2 * REST_BAND * choice if abs(choice) < 0.5 else math.copysign(motion.LOOKOUT, side)
     return replace(memory, rest_y=rest_y, height_since=now, draws=memory.draws + 1)
 
 

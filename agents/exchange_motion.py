@@ -36,7 +36,6 @@ REST, CLIMB, TRAVEL, WAIT, DESCEND = "rest", "climb", "travel", "wait", "descend
 REST_BAND = 0.6  # m: resting heights are within this of the line
 INNER, OUTER = 1.2, 1.8  # m: the lanes of each side, 0.6 m apart (a body is 0.38 m wide)
 LOOKOUT = 2.6  # m: the resting height above or below the lanes from which a robot looks over the band
-LOOKOUT_DEPTH = 2.4  # m: lookout heights run from LOOKOUT this far out
 AT_HEIGHT = 0.1  # m: y error that counts as being at a lane or resting height
 CORRIDOR = 0.35  # m: half-width of the path the laser keeps clear; climbing and descending robots give way
 LANE_CORRIDOR = 0.22  # m: the same in a lane (and switching lanes), narrower, so that a lane never waits for a

@@ -212,4 +212,4 @@ def test_a_robot_at_a_lookout_never_hops_to_the_other_one() -> None:
     # Crossing all four lanes, a hop met waiting and lane-switching robots head on in its column.
     for draws in range(40):
         above = ex._new_height(replace(settled(1), rest_y=motion.LOOKOUT, draws=draws), 0.0).rest_y
-        assert above is not None and (abs(above) <= motion.REST_BAND or above >= motion.LOOKOUT)
+        assert above is not None and (abs(above) <= motion.REST_BAND or above == motion.LOOKOUT)
