@@ -21,11 +21,11 @@ A pair swaps when each has seen the other for the whole STILL_WINDOW with the ra
 (the range, not the bearing: both measure it alike, to +-1.5 cm, so they come to the same answer), both
 averaged at a resting height over those readings (a robot in a lane is busy, even when traffic holds it
 still), and they are out of order by more than MIN_GAP. Each test is one both take on the same quantities:
-a robot that is resting or still coming down into its slot decides as its partner sees it. A robot that decided starts with a
-LUNGE along x, so that its other neighbour sees it move at the next instant; on its way it climbs, travels,
-and sways while it waits above the partner's column. Should one of the pair still decide alone, it finds the
-other still in the slot it came for, or leaving for somewhere else, and goes back (`undo`) by the other lane
-of its side: the set stays whole.
+a robot that is resting or still coming down into its slot decides as its partner sees it. A robot that
+decided starts with a LUNGE along x, so that its other neighbour sees it move at the next instant; on its way
+it climbs, travels, and sways while it waits above the partner's column. Should one of the pair still decide
+alone, it finds the other still in the slot it came for, or leaving for somewhere else, and goes back (`undo`)
+by the other lane of its side: the set stays whole.
 
 Resting heights. The robots rest off the line, at heights in +-REST_BAND spread by rank, so that lines of
 sight run between bodies. A robot whose neighbour it must still see (never seen, or last seen moving or out

@@ -166,3 +166,9 @@ def test_the_ideal_flow_starts_at_a_gain_set_by_the_spread_of_the_start() -> Non
 @pytest.mark.parametrize("value", [0, 1.5, -0.1])
 def test_a_flow_gain_outside_zero_to_one_is_refused(value: float) -> None:
     assert "controller.flow_gain_min must be in (0, 1]" in problems({**BASE, "controller": {"flow_gain_min": value}})
+
+
+def test_robots_on_one_spot_are_an_error_in_the_ideal_profile_too() -> None:
+    same = {**BASE, "robots": [{"id": 1, "x": 0.0}, {"id": 2, "x": 0.0}]}
+    with pytest.raises(sc.ScenarioError):
+        sc.from_dict(same, profile="ideal")

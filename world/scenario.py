@@ -135,12 +135,11 @@ def from_dict(
     top = _top_level(data, problems, profile=profile, seed=seed, max_time=max_time)
     chosen = _profile(data, top["profile"], top["y0"], top["epsilon"], problems, controller)
     specs = _robots(data, robots, top["seed"], problems)
-    chosen = _with_flow_gain(chosen, specs, data)
     if specs and top["initial_offset"] + top["epsilon"] == 0.0:
         problems.append("initial_offset + epsilon is 0: every y' starts at 0 and the flow never moves")
     if problems:
         raise ScenarioError("; ".join(problems))
-    return Scenario(robots=specs, **{**top, "profile": chosen})
+    return Scenario(robots=specs, **{**top, "profile": _with_flow_gain(chosen, specs, data)})
 
 
 def _top_level(
@@ -223,8 +222,9 @@ def _with_flow_gain(profile: Profile, specs: tuple[RobotSpec, ...], data: dict[s
     ramps its gain (controller.flow_gain_rate > 0) and the scenario does not set controller.flow_gain_min.
 
     The flow's fastest rates, in its first phase, are about the spread of its spectrum, which is the spread of
-    the start positions: the step of a tick is stiff in proportion to tick x gain x spread. FLOW_STIFFNESS is
-    the largest that keeps the ideal profile's final set within 1 cm for n up to 64 (docs/controller.md).
+    the start positions: the step of a tick is stiff in proportion to tick x gain x spread. At FLOW_STIFFNESS
+    64 robots end at most 5.7 mm off their set over 20 seeds; at 0.063, 8.4 mm (docs/controller.md). Called on a
+    valid scenario only: the positions are distinct, so the spread is > 0.
     """
     controller = profile.controller
     overrides = data.get("controller")
