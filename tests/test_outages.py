@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import signal
 import time
+from dataclasses import replace
 
 import pytest
 import zenoh
@@ -37,7 +38,10 @@ def _robots(processes, run: str, endpoint: str, n: int) -> dict:  # noqa: F811
 
 @pytest.mark.parametrize("outage", [4.0, 8.0], ids=["4s", "8s"])
 def test_robots_and_world_ride_out_a_router_restart(processes, outage):  # noqa: F811
-    case = converging("lifelike", 4, min_ticks=300)
+    # After the restart the run is a new one (the robots rejoin where the cut fell, which the machine's speed
+    # decides), so it gets time enough to converge from wherever that leaves it, not the 120 s its unbroken
+    # run needs: at 120 s a cut at tick 22 left seed 4 unconverged.
+    case = replace(converging("lifelike", 4, min_ticks=300), max_time=600.0)
     run = f"outage-{outage:g}"
     router, endpoint = processes.router()
     world = processes.start("world", *case.args(), "--run", run, "--connect", endpoint, "--json")
