@@ -276,14 +276,18 @@ def integrate(
     (the controller's flow_gain_min and flow_gain_rate). A diverging Euler run (dt too large) returns non-finite
     values rather than raising.
     """
-    b = _as_b(b0)
-    a = _as_a(a0, b.size)
-    dt_value, steps_value, step = _check_run(dt, steps, integrator)
-    gains = _gains(gain_min, gain_rate, dt_value)
-    with np.errstate(over="ignore", invalid="ignore"):
-        for i in range(steps_value):
-            b, a = step(b, a, dt_value, gains(i))
-    return b, a
+    _, steps_value, _ = _check_run(dt, steps, integrator)
+    _, b_hist, a_hist = trajectory(
+        b0,
+        a0,
+        dt=dt,
+        steps=steps_value,
+        integrator=integrator,
+        every=max(steps_value, 1),
+        gain_min=gain_min,
+        gain_rate=gain_rate,
+    )
+    return b_hist[-1].copy(), a_hist[-1].copy()
 
 
 def trajectory(
