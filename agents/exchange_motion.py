@@ -38,6 +38,7 @@ INNER, OUTER = 1.2, 1.8  # m: the lanes of each side, 0.6 m apart (a body is 0.3
 LOOKOUT = 2.6  # m: the resting height above or below the lanes from which a robot looks over the band
 AT_HEIGHT = 0.1  # m: y error that counts as being at a lane or resting height
 CORRIDOR = 0.35  # m: half-width of the path the laser keeps clear; climbing and descending robots give way
+CLIMB_HELD_AFTER = 6.0  # s: a climb takes 1-3 s; one held up longer keeps only the LANE_CORRIDOR clear
 LANE_CORRIDOR = 0.22  # m: the same in a lane (and switching lanes), narrower, so that a lane never waits for a
 # robot beside it
 STOP_AT = 0.45  # m of clear path in front at which a robot stops (its own half length + 0.23 m)
@@ -136,7 +137,10 @@ def drive(obs: Observation, memory: Memory, params: ControllerParams, vx: float,
     linear = 0.0 if abs(error) > TURN_FIRST else speed * math.cos(error) * (-1.0 if backing else 1.0)
     if linear > 0.0 and params.collision_avoidance:
         between_lanes = memory.phase in (TRAVEL, WAIT) or (memory.phase == CLIMB and memory.undone)
-        linear *= clearance(obs, LANE_CORRIDOR if between_lanes else CORRIDOR)
+        # A climb held up this long is held by a robot at rest beside its column (slots drift together by a
+        # few centimetres a swap), which will never move: it squeezes past, as in a lane.
+        held = memory.phase == CLIMB and obs.t - memory.phase_since > CLIMB_HELD_AFTER
+        linear *= clearance(obs, LANE_CORRIDOR if between_lanes or held else CORRIDOR)
         if linear == 0.0 and memory.phase != REST and (obs.t - memory.phase_since) % WAIT_PERIOD < 0.5:
             linear = -BLOCKED_BACK  # blocked on its way: back off a little now and then, to be seen moving
     angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))

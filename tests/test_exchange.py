@@ -199,6 +199,24 @@ def test_a_robot_closing_in_on_an_obstacle_stops() -> None:
     assert 0.0 < motion.clearance(far, motion.CORRIDOR) < 1.0
 
 
+def test_a_climb_held_up_by_a_robot_beside_its_column_squeezes_past() -> None:
+    # Climbing (heading +y) past a robot resting 0.3 m beside its column, 0.4 m up: inside the CORRIDOR, so
+    # the climber stops; a robot at rest never moves off, so once held for CLIMB_HELD_AFTER it keeps only the
+    # LANE_CORRIDOR clear (its body is 0.19 m from its axis) and drives on. Seed 5001 at 32 robots stood so
+    # from t = 1700 s to the end.
+    beside = math.atan2(-0.3, 0.4)
+    scan = LaserScan(angle_min=beside, angle_increment=0.1, range_max=8.0, ranges=(math.hypot(0.4, 0.3),))
+    memory = replace(settled(1), phase=ex.CLIMB, phase_since=0.0, column=0.0, x=0.0, lane_y=motion.INNER)
+
+    def climbing(t: float) -> float:
+        seen = Observation(robot=1, tick=round(t * 10), t=t, y=0.0, heading=math.pi / 2, fiducials=(), laser=scan)
+        vx, vy = motion.desired_velocity(seen, memory, PARAMS)
+        return motion.drive(seen, memory, PARAMS, vx, vy).linear
+
+    assert climbing(1.0) <= 0.0
+    assert climbing(motion.CLIMB_HELD_AFTER + 0.5) > 0.0
+
+
 def test_a_robot_giving_a_slot_back_switches_lanes_between_columns() -> None:
     # Waiting above the partner's column at x = 3 for a swap from x = 5: it switches lanes at x = 3.5, not
     # in the partner's column (where the partner may be changing height) nor in the next one.
