@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.wire import Fiducial, LaserScan, Observation
-from world import geometry
+from world import geometry, spatial
 from world.indexed_sensors import SensorPhase, sense
 from world.scenario import BodyParams, SensorParams
 
@@ -138,7 +138,9 @@ class DenseSensors:
         near = (dist <= params.laser_range + reach) & ~np.eye(n, dtype=bool)
         viewer, target = np.nonzero(near)
         if viewer.size:
-            beam, pair = self._candidate_beams(dist[viewer, target], bearing[viewer, target])
+            pair, beam = spatial.candidate_beams(
+                dist[viewer, target], bearing[viewer, target], self._laser_angles, self._laser_increment, reach
+            )
             if beam.size:
                 v, tg = viewer[pair], target[pair]
                 hits = geometry.ray_box_distance(
@@ -148,35 +150,6 @@ class DenseSensors:
                 np.minimum.at(ranges, (v, beam), hits)
         ranges[ranges > params.laser_range] = np.inf
         return ranges.tolist()
-
-    def _candidate_beams(self, d: np.ndarray, bearing: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(beam, pair) index arrays: the beams of each (viewer, target) pair that may hit the target's box.
-
-        A beam can only hit a box if it passes within `reach` of the box's centre: pick, for each pair, the run
-        of beams within asin(reach / d) of the target's bearing (trying the bearing +-2 pi too, for a wide
-        laser), and test only those."""
-        samples, increment, reach = self.params.laser_samples, self._laser_increment, self._half_diagonal
-        inside = d <= reach
-        with np.errstate(divide="ignore"):
-            half = np.arcsin(np.minimum(1.0, reach / d)) / increment
-        first, count, owner = [], [], []
-        for shift in (0.0, 2 * math.pi, -2 * math.pi):
-            centre = (bearing + shift - self._laser_angles[0]) / increment
-            lo = np.maximum(np.ceil(centre - half - 1e-9), 0).astype(np.int64)
-            hi = np.minimum(np.floor(centre + half + 1e-9), samples - 1).astype(np.int64)
-            if shift == 0.0:
-                lo = np.where(inside, 0, lo)
-                hi = np.where(inside, samples - 1, hi)
-            else:
-                hi = np.where(inside, -1, hi)
-            first.append(lo)
-            count.append(np.maximum(hi - lo + 1, 0))
-            owner.append(np.arange(d.size))
-        lo, cnt, own = np.concatenate(first), np.concatenate(count), np.concatenate(owner)
-        total = int(cnt.sum())
-        pair = np.repeat(own, cnt)
-        beam = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt) + np.arange(total)
-        return beam, pair
 
 
 def occlusion(positions: np.ndarray, headings: np.ndarray, wanted: np.ndarray, body: BodyParams) -> np.ndarray:

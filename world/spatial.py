@@ -148,7 +148,7 @@ def laser_angles(fov: float, samples: int) -> tuple[FloatArray, float]:
     return -fov / 2 + np.arange(samples) * increment, increment
 
 
-def _beams(
+def candidate_beams(
     dist: FloatArray, bearing: FloatArray, angles: FloatArray, increment: float, reach: float
 ) -> tuple[IntArray, IntArray]:
     """(pair, beam) for the beams that can meet each pair's target: a beam can only hit a box if it passes within
@@ -229,7 +229,7 @@ def laser_ranges(
             lower = upper
             if chosen.size == 0:
                 continue
-            pair, beam = _beams(near.dist[chosen], bearing[chosen], angles, increment, reach)
+            pair, beam = candidate_beams(near.dist[chosen], bearing[chosen], angles, increment, reach)
             pair = chosen[pair]
             v = near.viewer[pair]
             open_beam = ranges[v, beam] > near.dist[pair] - reach
