@@ -1,0 +1,14 @@
+"""Benchmarks: each is `python -m tools.bench.<name>`, prints a table, and measures its baseline in the same run."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def parser(name: str, doc: str | None) -> argparse.ArgumentParser:
+    """The argument parser of `python -m tools.bench.<name>`, with the module's docstring `doc` as its help."""
+    return argparse.ArgumentParser(
+        prog=f"python -m tools.bench.{name}",
+        description=(doc or "").strip(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )

@@ -27,6 +27,7 @@ import time
 from collections.abc import Sequence
 
 from agents.wire import encode
+from tools import bench
 from tools.inprocess import simulate
 from tools.procs import Child
 from tools.terminal import table
@@ -191,11 +192,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.lockstep",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("lockstep", __doc__)
     add_arguments(parser)
     return run(parser.parse_args(argv))
 

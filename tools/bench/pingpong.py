@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from agents.wire import Keys, Relative
+from tools import bench
 from tools.errors import reported
 from tools.procs import Child
 from tools.terminal import table
@@ -294,11 +295,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.pingpong",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("pingpong", __doc__)
     add_arguments(parser)
     return run(parser.parse_args(argv))
 

@@ -28,6 +28,7 @@ import zenoh
 
 from agents import controller, wire
 from agents.wire import Command, Keys
+from tools import bench
 from tools.errors import reported
 from tools.procs import fewer_gc_pauses
 from tools.zenoh_args import add_zenoh_arguments, open_session, stop_on_signals
@@ -128,11 +129,7 @@ def loadgen(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.probes",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("probes", __doc__)
     parser.add_argument("role", choices=("loop", "subscriber", "loadgen"))
     parser.add_argument("--robots", type=int, default=10)
     parser.add_argument("--ticks", type=int, default=20)

@@ -18,7 +18,6 @@ Exit status: 0 measured, 2 bad arguments.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -30,6 +29,8 @@ from typing import Any
 import numpy as np
 import pymunk
 import pymunk.batch as batch
+
+from tools import bench
 
 Fields = batch.BodyFields
 
@@ -123,11 +124,7 @@ def measure(n: int, repeat: int) -> list[dict[str, Any]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.pymunk_batch",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("pymunk_batch", __doc__)
     parser.add_argument("--n", type=int, default=1000, help="bodies (default 1000)")
     parser.add_argument("--repeat", type=int, default=20, help="timed calls per row (default 20)")
     parser.add_argument("--json", action="store_true")

@@ -14,7 +14,6 @@ Exit status: 0 measured, 1 the run failed, 2 bad arguments.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
@@ -25,6 +24,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
+from tools import bench
 from tools.terminal import table
 from world import scenario as scenarios
 
@@ -215,11 +215,7 @@ def format_table(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.robot_process",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("robot_process", __doc__)
     parser.add_argument("--robots", type=int, default=4, help="robot processes (default 4)")
     parser.add_argument("--ticks", type=int, default=300, help="ticks of the run (default 300)")
     parser.add_argument("--seed", type=int, default=2, help="seed of the random scenario (default 2)")

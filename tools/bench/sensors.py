@@ -22,7 +22,6 @@ Exit status: 0 measured, 2 bad arguments.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -35,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from tools import bench
 from world import indexed_sensors, keyed_noise, spatial
 from world import scenario as scenarios
 from world.sensors import DenseSensors
@@ -184,11 +184,7 @@ def parse_list(text: str, cast: Callable[[str], Any]) -> list[Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.sensors",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("sensors", __doc__)
     parser.add_argument("--sizes", default=",".join(map(str, DEFAULT_SIZES)), help="robot counts (default %(default)s)")
     parser.add_argument("--layouts", default=",".join(DEFAULT_LAYOUTS), help="line, spread (default %(default)s)")
     parser.add_argument("--repeat", type=int, default=5, help="timed calls per row; the best is shown (default 5)")

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tools import bench
 from tools.bench import suite_zenoh
 from tools.bench.suite_zenoh import Context, SectionError, python_json
 from tools.errors import BadInput
@@ -359,11 +360,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.suite",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("suite", __doc__)
     add_arguments(parser)
     try:
         return run(parser.parse_args(argv))

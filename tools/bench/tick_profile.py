@@ -22,7 +22,6 @@ Exit status: 0 measured, 2 bad arguments.
 
 from __future__ import annotations
 
-import argparse
 import cProfile
 import io
 import json
@@ -33,6 +32,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from tools import bench
 from tools.bench.world_step import Driven, add_run_arguments, run_sizes
 from tools.procs import fewer_gc_pauses
 from tools.terminal import table
@@ -138,11 +138,7 @@ def format_table(results: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.tick_profile",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("tick_profile", __doc__)
     add_run_arguments(parser, sizes="10,100,1000", ticks=20)
     parser.add_argument("--top", type=int, default=0, help="also print cProfile's K costliest functions")
     parser.add_argument("--json", action="store_true")

@@ -29,6 +29,7 @@ from typing import Any
 
 from agents import controllers
 from agents.wire import Command
+from tools import bench
 from tools.procs import fewer_gc_pauses
 from tools.terminal import table
 from world import scenario as scenarios
@@ -144,11 +145,7 @@ def run_sizes(args: argparse.Namespace) -> list[int] | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.world_step",
-        description=(__doc__ or "").strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = bench.parser("world_step", __doc__)
     add_run_arguments(parser, sizes="100,1000", ticks=10)
     parser.add_argument("--spacing", type=float, default=1.0, help="start-line spacing, m (default %(default)s)")
     parser.add_argument("--json", action="store_true")
