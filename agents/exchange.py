@@ -61,6 +61,8 @@ MIN_GAP = 0.3  # m: a pair closer than this is not judged out of order
 IN_SLOT = 0.03  # m: x error that counts as standing in the slot
 HEIGHT_AT_MOST = 8.0  # s a resting robot may try to reach a new height before it settles for the nearest one
 HOP_AFTER = 4.0  # s a needed neighbour may stay hidden before the robot changes its resting height
+RECHECK_AFTER = 30.0  # s the same for a neighbour last seen settled: it may have swapped with its other
+# neighbour since, out of sight, and two robots that each still take the other for settled never look again
 UNDO_DISTANCE = 0.6  # m along x from its column beyond which a partner has left it, at any height
 LEFT_COLUMN = 0.3  # m: the same for a partner seen in a lane
 OFF_COLUMN = 0.5  # m back from the column given up at which a robot switches lanes (slots are 1 m apart)
@@ -268,7 +270,9 @@ def _hop(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
     needs = ((memory.robot > 1, memory.lower), (memory.upper_exists, memory.upper))
     for exists, view in needs:
         hidden = view.hidden_since
-        if exists and not view.settled and hidden is not None and obs.t - hidden >= HOP_AFTER:
+        if hidden is None or not exists:
+            continue
+        if obs.t - hidden >= (RECHECK_AFTER if view.settled else HOP_AFTER):
             lower = replace(memory.lower, hidden_since=obs.t) if memory.lower.hidden_since is not None else memory.lower
             upper = replace(memory.upper, hidden_since=obs.t) if memory.upper.hidden_since is not None else memory.upper
             return replace(_new_height(memory, obs.t), lower=lower, upper=upper)
@@ -290,7 +294,8 @@ def _advance(obs: Observation, memory: Memory, params: ControllerParams, partner
     until the partner has left it, descend into it. One change of phase a tick, so that the time in a phase
     is counted from its own start."""
     phase, elapsed = memory.phase, obs.t - memory.phase_since
-    if phase == CLIMB and abs(obs.y - memory.lane_y) < motion.AT_HEIGHT:
+    reached = (2.0 if motion.held_climb(obs, memory) else 1.0) * motion.AT_HEIGHT
+    if phase == CLIMB and abs(obs.y - memory.lane_y) < reached:
         return _enter(obs, memory, TRAVEL)
     if phase == TRAVEL and abs(memory.slot - memory.lead - memory.x) < motion.AT_HEIGHT:
         return _enter(obs, memory, DESCEND if memory.undone else WAIT)

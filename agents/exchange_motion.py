@@ -137,14 +137,20 @@ def drive(obs: Observation, memory: Memory, params: ControllerParams, vx: float,
     linear = 0.0 if abs(error) > TURN_FIRST else speed * math.cos(error) * (-1.0 if backing else 1.0)
     if linear > 0.0 and params.collision_avoidance:
         between_lanes = memory.phase in (TRAVEL, WAIT) or (memory.phase == CLIMB and memory.undone)
-        # A climb held up this long is held by a robot at rest beside its column (slots drift together by a
-        # few centimetres a swap), which will never move: it squeezes past, as in a lane.
-        held = memory.phase == CLIMB and obs.t - memory.phase_since > CLIMB_HELD_AFTER
-        linear *= clearance(obs, LANE_CORRIDOR if between_lanes or held else CORRIDOR)
+        linear *= clearance(obs, LANE_CORRIDOR if between_lanes or held_climb(obs, memory) else CORRIDOR)
         if linear == 0.0 and memory.phase != REST and (obs.t - memory.phase_since) % WAIT_PERIOD < 0.5:
             linear = -BLOCKED_BACK  # blocked on its way: back off a little now and then, to be seen moving
     angular = max(-params.max_turn_rate, min(params.max_turn_rate, -params.heading_gain * 2.0 * error))
     return Command(memory.robot, obs.tick, linear, 0.0, angular)
+
+
+def held_climb(obs: Observation, memory: Memory) -> bool:
+    """Has a climb been held up past CLIMB_HELD_AFTER? Then something stands in its way that will not move off:
+    a robot at rest beside its column (slots drift by a few centimetres a swap, and two can come 0.7 m apart),
+    or one climbing the other way in the same column. It squeezes past with the lane's corridor, and takes a
+    lane it is within 2 AT_HEIGHT of as reached (exchange._advance), so that of two robots head on in a column
+    the one nearer its lane drives off along it."""
+    return memory.phase == CLIMB and obs.t - memory.phase_since > CLIMB_HELD_AFTER
 
 
 def sway(obs: Observation, memory: Memory) -> float:

@@ -131,8 +131,14 @@ def _run(args: tuple[int, int, float]) -> dict:
 # Regression seeds, not a success rate: with columns and four lanes all 12 of seeds 1001-1012 converge within
 # 300 s, untouched; these four are the ones this test has always run. Since robots still coming down decide
 # too, seed 1002 ends 0.17 m off (three hand-overs in a row took a partner a few cm short of its slot), the
-# others 0.06-0.09 m: the bound is the 0.2 m the controller promises, not the 0.15 m the old one kept.
-@pytest.mark.parametrize(("n", "seeds", "fiducial_range"), [(8, (1002, 1003, 1006, 1008), 50.0)])
+# others 0.06-0.09 m: the bound is the 0.2 m the controller promises, not the 0.15 m the old one kept. At 16
+# robots all of 1001-1006 converge within 600 s (210-480 s, 0.08-0.21 m off); 1004 and 1006 do within 300 s.
+# At Stage's 8 m fiducial range the four 8-robot seeds converge in 83-115 s.
+@pytest.mark.parametrize(
+    ("n", "seeds", "fiducial_range"),
+    [(8, (1002, 1003, 1006, 1008), 50.0), (16, (1004, 1006), 50.0), (8, (1003, 1006), 8.0)],
+    ids=["8 robots", "16 robots", "8 robots, 8 m fiducial range"],
+)
 def test_lifelike_runs_end_sorted_on_the_initial_set(n: int, seeds: tuple[int, ...], fiducial_range: float) -> None:
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
         reports = list(pool.map(_run, [(n, seed, fiducial_range) for seed in seeds]))
@@ -217,6 +223,17 @@ def test_a_climb_held_up_by_a_robot_beside_its_column_squeezes_past() -> None:
     assert climbing(motion.CLIMB_HELD_AFTER + 0.5) > 0.0
 
 
+def test_of_two_climbs_head_on_in_a_column_the_one_held_near_its_lane_drives_off() -> None:
+    # Seed 5045 at 16 robots: one robot switching down to its lane at -1.8 m stood 0.17 m short of it, nose to
+    # nose with one climbing from the lookout below, both creeping and stopping for 700 s.
+    memory = replace(settled(8), phase=ex.CLIMB, phase_since=0.0, undone=True, lane_y=-motion.OUTER, slot=-1.0)
+    seen = ex.View()
+    short = -motion.OUTER + 0.17
+    assert ex._advance(obs(8, 1.0, y=short), memory, PARAMS, seen).phase == ex.CLIMB
+    assert ex._advance(obs(8, motion.CLIMB_HELD_AFTER + 0.5, y=short), memory, PARAMS, seen).phase == ex.TRAVEL
+    assert ex._advance(obs(8, motion.CLIMB_HELD_AFTER + 0.5, y=short + 0.1), memory, PARAMS, seen).phase == ex.CLIMB
+
+
 def test_a_robot_giving_a_slot_back_switches_lanes_between_columns() -> None:
     # Waiting above the partner's column at x = 3 for a swap from x = 5: it switches lanes at x = 3.5, not
     # in the partner's column (where the partner may be changing height) nor in the next one.
@@ -224,6 +241,21 @@ def test_a_robot_giving_a_slot_back_switches_lanes_between_columns() -> None:
     undone = ex._undo(obs(1, 10.0, y=motion.INNER), memory, PARAMS)
     assert (undone.phase, undone.slot, undone.old_slot, undone.undone) == (ex.CLIMB, 5.0, 3.0, True)
     assert (undone.column, undone.lane_y) == (3.5, motion.OUTER)
+
+
+def test_a_neighbour_hidden_since_it_was_seen_settled_is_looked_for_again() -> None:
+    # Seed 5009 at 32 robots: 27 and 28 each last saw the other in order, then 28 swapped with 29 out of
+    # sight; both still took the other for settled, never changed height, and the run stood 11 inversions
+    # short from 2100 s to its end. (Robot 1, which has no lower neighbour to look for.)
+    memory = replace(settled(1), upper_exists=True, upper=ex.View(settled=True, hidden_since=0.0))
+    at_rest = memory.rest_y
+    assert ex._hop(obs(1, ex.HOP_AFTER + 1.0, y=at_rest), memory, PARAMS).draws == memory.draws
+    assert ex._hop(obs(1, ex.RECHECK_AFTER - 0.1, y=at_rest), memory, PARAMS).draws == memory.draws
+    hopped = ex._hop(obs(1, ex.RECHECK_AFTER, y=at_rest), memory, PARAMS)
+    assert hopped.draws == memory.draws + 1 and hopped.upper.hidden_since == ex.RECHECK_AFTER
+    # One never seen settled is looked for after HOP_AFTER, as before.
+    unsettled = replace(memory, upper=ex.View(settled=False, hidden_since=0.0))
+    assert ex._hop(obs(1, ex.HOP_AFTER, y=at_rest), unsettled, PARAMS).draws == memory.draws + 1
 
 
 def test_a_robot_at_a_lookout_never_hops_to_the_other_one() -> None:
