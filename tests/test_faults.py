@@ -80,6 +80,13 @@ class Watcher:
             subscriber.undeclare()
 
 
+def start_robots(started, run: str, endpoint: str, n: int) -> dict:
+    """`fallin robot` processes for ids 1..n, by id."""
+    return {
+        rid: started.start("robot", "--run", run, "--id", str(rid), "--connect", endpoint) for rid in range(1, n + 1)
+    }
+
+
 def start_realtime_world(started, case, run: str, endpoint: str, rate: float, extra: tuple[str, ...] = ()):
     """`fallin world` of `case` on the wall clock at `rate`, with room (600 s) for a fault to be injected."""
     return started.start(
@@ -97,10 +104,7 @@ def test_killed_robot_is_held_still_and_a_new_process_takes_its_body_over(proces
         watcher = Watcher(session, keys)
         try:
             world = start_realtime_world(processes, case, run, endpoint, rate=4)
-            robots = {
-                rid: processes.start("robot", "--run", run, "--id", str(rid), "--connect", endpoint)
-                for rid in range(1, case.n + 1)
-            }
+            robots = start_robots(processes, run, endpoint, case.n)
             watcher.event("started")
             running = watcher.state(after_tick=20)  # past the dispersal: mid-run
             killed_at = time.monotonic()
@@ -146,10 +150,7 @@ def test_silent_robot_is_stopped_by_the_deadman_until_it_speaks_again(processes)
         watcher = Watcher(session, keys)
         try:
             world = start_realtime_world(processes, case, run, endpoint, rate=1, extra=("--deadman", str(deadman)))
-            robots = {
-                rid: processes.start("robot", "--run", run, "--id", str(rid), "--connect", endpoint)
-                for rid in range(1, case.n + 1)
-            }
+            robots = start_robots(processes, run, endpoint, case.n)
             watcher.event("started")
             state = watcher.state(after_tick=3)
             while next(r for r in state.robots if r.id == quiet).speed < 0.01:  # wait until it is driving
@@ -393,10 +394,7 @@ def test_claim_for_a_live_robots_id_is_refused_and_a_lost_ones_is_granted(proces
         watcher = Watcher(session, keys)
         try:
             world = start_realtime_world(processes, case, run, endpoint, rate=4)
-            robots = {
-                rid: processes.start("robot", "--run", run, "--id", str(rid), "--connect", endpoint)
-                for rid in range(1, case.n + 1)
-            }
+            robots = start_robots(processes, run, endpoint, case.n)
             watcher.event("started")
             duplicate = processes.start("robot", "--run", run, "--id", str(twin), "--connect", endpoint)
             assert duplicate.finish(TIMEOUT) == 1
