@@ -1,4 +1,5 @@
-"""Benchmarks: each is `python -m tools.bench.<name>`, prints a table, and measures its baseline in the same run."""
+"""The benchmarks, each run as `python -m tools.bench.<name>` (the README lists them under "Commands"), and what
+they share."""
 
 from __future__ import annotations
 
