@@ -22,18 +22,12 @@ from test_distributed import (  # noqa: F401 - processes: a fixture
     processes,
     stop,
 )
-from test_faults import Watcher, port_of, start_realtime_world
+from test_faults import Watcher, port_of, start_realtime_world, start_robots
 from zenoh_helpers import client_config
 
 from agents.wire import Keys
 
 DYING_ROBOT = str(REPO_ROOT / "tests" / "robots" / "dying_robot.py")
-
-
-def _robots(processes, run: str, endpoint: str, n: int) -> dict:  # noqa: F811
-    return {
-        rid: processes.start("robot", "--run", run, "--id", str(rid), "--connect", endpoint) for rid in range(1, n + 1)
-    }
 
 
 @pytest.mark.parametrize("outage", [4.0, 8.0], ids=["4s", "8s"])
@@ -45,7 +39,7 @@ def test_robots_and_world_ride_out_a_router_restart(processes, outage):  # noqa:
     run = f"outage-{outage:g}"
     router, endpoint = processes.router()
     world = processes.start("world", *case.args(), "--run", run, "--connect", endpoint, "--json")
-    robots = _robots(processes, run, endpoint, case.n)
+    robots = start_robots(processes, run, endpoint, case.n)
     with zenoh.open(client_config(port_of(endpoint))) as session:
         watcher = Watcher(session, Keys(run))
         try:
@@ -82,7 +76,7 @@ def test_a_run_that_lost_a_robot_for_good_is_no_success(processes):  # noqa: F81
     die_at = case.report["ticks"] - 5  # in the quiet, sorted stretch just before convergence is declared
     router, endpoint = processes.router()
     world = processes.start("world", *case.args(), "--run", run, "--connect", endpoint, "--json")
-    robots = _robots(processes, run, endpoint, case.n - 1)
+    robots = start_robots(processes, run, endpoint, case.n - 1)
     dying = processes.start(
         "--die-at", str(die_at), "--run", run, "--id", str(victim), "--connect", endpoint, script=DYING_ROBOT
     )
@@ -101,7 +95,7 @@ def test_realtime_world_whose_robots_are_all_gone_ends_after_the_start_timeout(p
     run, timeout = "outage-empty", 2.0
     router, endpoint = processes.router()
     world = start_realtime_world(processes, case, run, endpoint, rate=4, extra=("--start-timeout", str(timeout)))
-    robots = _robots(processes, run, endpoint, case.n)
+    robots = start_robots(processes, run, endpoint, case.n)
     world.expect(r"run \S+ started")
     for robot in robots.values():
         robot.send_signal(signal.SIGKILL)
