@@ -7,7 +7,7 @@ The exchange controller (agents/exchange.py) sorts by odd-even transposition: at
 the rank pairs (r, r + 1) with r = k mod 2 that are out of order swap slots. This model keeps only that rule
 and gives the robots everything else for free: a swap starts the instant its pair is out of order and both are
 idle, takes `overhead` seconds plus the slot distance over the top speed (no turns, no traffic, no sensing),
-and the slots are those of the `random` scenario (a permutation of a 1 m grid, seeded as it is). The time at
+and the slots are those of the `random` scenario (a permutation of a 1 m grid) at each seed. The time at
 which the last swap ends is then a lower bound on such a controller's convergence time, and `t / bound` its
 ratio to the physical bound (the largest distance any robot must travel, over the top speed), as
 `fallin sweep` reports it.
@@ -17,16 +17,14 @@ Exit status: 0 measured, 2 bad arguments.
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
 
-import numpy as np
-
+from agents.exchange import DECIDE_EVERY
+from tools import bench
 from tools.terminal import table
-
-PERIOD = 1.0  # s between the decision instants, as the exchange controller's
+from world import scenario as scenarios
 
 
 def sort_time(slots: list[float], overhead: float, speed: float) -> float:
@@ -41,7 +39,7 @@ def sort_time(slots: list[float], overhead: float, speed: float) -> float:
                 at[r], at[r + 1] = at[r + 1], at[r]
                 idle_from[r] = idle_from[r + 1] = ends
         instant += 1
-        t += PERIOD
+        t += DECIDE_EVERY
     return max(idle_from, default=0.0)
 
 
@@ -53,7 +51,7 @@ def physical_bound(slots: list[float], speed: float) -> float:
 def rows(sizes: list[int], seeds: range, overheads: list[float], speed: float) -> list[dict]:
     result = []
     for n in sizes:
-        layouts = [[float(x) for x in np.random.default_rng(seed).permutation(n)] for seed in seeds]
+        layouts = [[spec.x for spec in scenarios.load("random", robots=n, seed=seed).robots] for seed in seeds]
         bounds = [physical_bound(slots, speed) for slots in layouts]
         for overhead in overheads:
             times = [sort_time(slots, overhead, speed) for slots in layouts]
@@ -72,9 +70,7 @@ def rows(sizes: list[int], seeds: range, overheads: list[float], speed: float) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m tools.bench.transposition_model", description=__doc__.splitlines()[0]
-    )
+    parser = bench.parser("transposition_model", __doc__)
     parser.add_argument("--sizes", default="8,16,32,64")
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--seed-base", type=int, default=5001)
