@@ -184,9 +184,13 @@ def physical_bound(scenario: scenarios.Scenario) -> float | None:
     speed = min(scenario.profile.body.max_speed, scenario.profile.controller.max_speed)
     if not math.isfinite(speed):
         return None
-    ranked = sorted(scenario.robots, key=lambda spec: spec.id)
-    slots = sorted(spec.x for spec in ranked)
-    return max((abs(spec.x - slot) for spec, slot in zip(ranked, slots, strict=True)), default=0.0) / speed
+    return largest_travel([spec.x for spec in sorted(scenario.robots, key=lambda spec: spec.id)]) / speed
+
+
+def largest_travel(x_by_rank: Sequence[float]) -> float:
+    """The largest distance along x (m) from a robot's start to its sorted slot, `x_by_rank[k]` being the start
+    of rank k + 1 and the k-th smallest start its slot."""
+    return max((abs(x - slot) for x, slot in zip(x_by_rank, sorted(x_by_rank), strict=True)), default=0.0)
 
 
 def run_job(job: Job) -> dict[str, Any]:

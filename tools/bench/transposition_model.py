@@ -22,7 +22,7 @@ import statistics
 import sys
 
 from agents.exchange import DECIDE_EVERY
-from tools import bench
+from tools import bench, sweep
 from tools.terminal import table
 from world import scenario as scenarios
 
@@ -44,8 +44,8 @@ def sort_time(slots: list[float], overhead: float, speed: float) -> float:
 
 
 def physical_bound(slots: list[float], speed: float) -> float:
-    """The largest distance a robot must travel to its sorted slot, over the top speed."""
-    return max(abs(start - end) for start, end in zip(slots, sorted(slots), strict=True)) / speed
+    """The largest distance a robot must travel to its sorted slot, over the top speed (as `fallin sweep`'s)."""
+    return sweep.largest_travel(slots) / speed
 
 
 def rows(sizes: list[int], seeds: range, overheads: list[float], speed: float) -> list[dict]:
