@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from agents import controller, exchange
+from agents import controller, exchange, ladder
 from agents.params import ControllerParams
 from agents.wire import Command, Observation, Status
 
@@ -33,6 +33,7 @@ def _of(module: Any) -> Controller:
 CONTROLLERS: dict[str, Controller] = {
     "paper": _of(controller),
     "exchange": _of(exchange),
+    "ladder": _of(ladder),
 }
 
 

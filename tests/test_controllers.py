@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from agents import controller, controllers, exchange
+from agents import controller, controllers, exchange, ladder
 from agents.params import ControllerParams
 from agents.wire import ClaimReply, decode, encode, params_to_dict
 from world import scenario as sc
@@ -20,20 +20,21 @@ ROOT = Path(__file__).resolve().parents[1]
 BASE = {"name": "t", "robots": [{"id": 1, "x": 0.0}, {"id": 2, "x": 1.0}]}
 
 
-def test_the_registry_holds_both_controllers_and_paper_is_the_default() -> None:
-    assert set(controllers.CONTROLLERS) == {"paper", "exchange"}
+def test_the_registry_holds_the_three_controllers_and_paper_is_the_default() -> None:
+    assert set(controllers.CONTROLLERS) == {"paper", "exchange", "ladder"}
     assert controllers.get("paper").step is controller.step
     assert controllers.get("exchange").step is exchange.step
+    assert controllers.get("ladder").step is ladder.step
     assert ControllerParams().name == "paper"
     assert sc.load("paper-a").profile.controller.name == "paper"
 
 
 def test_an_unknown_name_is_refused_naming_the_key() -> None:
-    with pytest.raises(ValueError, match=r"controller\.name must be one of 'paper', 'exchange', got 'nope'"):
+    with pytest.raises(ValueError, match=r"controller\.name must be one of 'paper', 'exchange', 'ladder', got 'nope'"):
         controllers.get("nope")
-    with pytest.raises(ValueError, match=r"^controller\.name must be 'paper' or 'exchange', got 'nope'$"):
+    with pytest.raises(ValueError, match=r"^controller\.name must be 'paper' or 'exchange' or 'ladder', got 'nope'$"):
         ControllerParams(name="nope")  # the parameters validate themselves
-    with pytest.raises(sc.ScenarioError, match=r"controller\.name must be 'paper' or 'exchange', got 'nope'"):
+    with pytest.raises(sc.ScenarioError, match=r"controller\.name must be 'paper' or 'exchange' or 'ladder', got 'nope'"):
         sc.from_dict({**BASE, "controller": {"name": "nope"}})
     with pytest.raises(sc.ScenarioError, match=r"controller\.name must be str, got 3"):
         sc.from_dict({**BASE, "controller": {"name": 3}})
@@ -62,4 +63,4 @@ def test_sim_takes_the_controller_by_name() -> None:
     assert json.loads(ran.stdout)["sim_time"] == pytest.approx(3.0)
     refused = subprocess.run([*command, "--controller", "nope"], cwd=ROOT, capture_output=True, text=True)
     assert refused.returncode == 2
-    assert "controller.name must be 'paper' or 'exchange', got 'nope'" in refused.stderr
+    assert "controller.name must be 'paper' or 'exchange' or 'ladder', got 'nope'" in refused.stderr
