@@ -32,9 +32,10 @@ def test_the_registry_holds_the_three_controllers_and_paper_is_the_default() -> 
 def test_an_unknown_name_is_refused_naming_the_key() -> None:
     with pytest.raises(ValueError, match=r"controller\.name must be one of 'paper', 'exchange', 'ladder', got 'nope'"):
         controllers.get("nope")
-    with pytest.raises(ValueError, match=r"^controller\.name must be 'paper' or 'exchange' or 'ladder', got 'nope'$"):
+    refusal = r"controller\.name must be 'paper' or 'exchange' or 'ladder', got 'nope'"
+    with pytest.raises(ValueError, match=f"^{refusal}$"):
         ControllerParams(name="nope")  # the parameters validate themselves
-    with pytest.raises(sc.ScenarioError, match=r"controller\.name must be 'paper' or 'exchange' or 'ladder', got 'nope'"):
+    with pytest.raises(sc.ScenarioError, match=refusal):
         sc.from_dict({**BASE, "controller": {"name": "nope"}})
     with pytest.raises(sc.ScenarioError, match=r"controller\.name must be str, got 3"):
         sc.from_dict({**BASE, "controller": {"name": 3}})
