@@ -9,20 +9,22 @@ sort any order. What makes that possible with the paper's information is a code 
 
 - **Rungs.** Every robot rests in its slot's column at the height of its rank, y0 + BASE + rung * (r - 1): a
   robot's laser (8 m, noise-free geometry) reads the rank order of the robot one column over from its height.
-  All rest facing +y, so the laser sees the half-plane above; a neighbour lower by more than half a body is
-  out of view, and a robot infers that from seeing nothing in that column (the schedule guarantees that the
-  neighbour is there and at rest).
+  A robot rests facing +y or -y, and its laser (180 degrees) sees that half-plane: a neighbour beyond it by more
+  than half a body is out of view, and a robot infers that from seeing nothing in that column (the schedule
+  guarantees that the neighbour is there and at rest).
 - **Start waves.** To take turns, a robot must know its slot's index k (pairs (k, k + 1) with k + j even swap at
   instant j) and, to know whether a slot beyond it exists, the team's size n. Both come from two waves through
-  the line at its start: the left end (nothing to its left) lifts by LIFT at t = 0 and each robot lifts one HOP
-  after it sees its left neighbour lift, so robot k lifts at k * HOP; the right end then starts its climb, and
-  each robot climbs one HOP after its right neighbour, at (2n - 1 - k) * HOP. Every robot has the clock, so
-  the two times give k and n.
+  the line at its start, at once: the left end (nothing to its left) lifts by LIFT at t = 0 and each robot lifts
+  one HOP after it sees its left neighbour lift, so robot k lifts at k * HOP; the right end turns on the spot and
+  back, and each robot turns one HOP after its right neighbour, at (n - 1 - k) * HOP. Every robot has the clock,
+  so the two times give k and n. Each robot can then tell when any slot's robot has surely climbed to its rung
+  (`ready_at`), so a pair's first turn needs no look.
 - **Rounds.** Instants j * ROUND. A pair swaps when the left one rests higher (it has the higher rank). The two
-  cross in one S-shaped move of two quarter circles each: the right-mover forward, rising one slot's width,
-  the left-mover backing, sinking as far; then each drives back to its rung in the new column. A pair's move
-  stays between its two columns, and the pairs of one instant are disjoint, so no path ever crosses another
-  robot's: there is no collision avoidance to run.
+  cross in one half circle each, turning clockwise by pi: the right-mover over the top of the pair's strip, the
+  left-mover underneath, each forward or backing as it faces, and both end facing the other way (facing down, a
+  robot sees the half-plane below, and a partner it does not see rests higher). A pair's move stays between its
+  two columns, and the pairs of one instant are disjoint, so no path ever meets another robot's: there is no
+  collision avoidance to run.
 - **The set.** Slots are the start line's x, spaced evenly (the robot measures the spacing at t = 0); a robot
   tracks its x by odometry (exact while it touches nobody), so the team ends on the set it started from.
 
@@ -34,6 +36,7 @@ process and lockstep runs; HOP allows one tick more). Without a laser the robots
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from msgspec import Struct
@@ -57,6 +60,8 @@ HALF_LENGTH = 0.22  # m: half a Pioneer 2-DX along its heading (world.params.Bod
 HALF_WIDTH = 0.19  # m: half its width, along x at rest
 MIN_SPACING = 0.6  # m: closer slots leave no room between two columns' bodies turning
 MAX_SPACING = 1.1  # m: a wider swap's move does not end within ROUND
+EVEN = 0.05  # m: the largest difference between two gaps of the start line (every swap moves one spacing)
+TURNED = 0.05  # rad off +y at the start that a robot refuses
 COLUMN = 0.1  # m either side of a column's body within which a laser hit belongs to that column
 LINE_BAND = 0.3  # m: at the start, a laser hit this close in y to the robot is on the line
 AT_REST = 0.01  # m of height error, and rad of heading error, that count as arrived
@@ -106,13 +111,14 @@ def initial_memory(robot: int, seed: int) -> Memory:
 
 
 def status(memory: Memory, tick: int) -> Status:
-    """The robot's status: its place on the line as its role (first, between, last), its phase as its state."""
+    """The robot's status: its place on the line as its role (left end, between, right end), its phase as its
+    state."""
     if memory.index is None or memory.n is None:
         role = "unplaced"
     elif memory.n == 1:
         role = "alone"
     else:
-        role = "first" if memory.index == 0 else "last" if memory.index == memory.n - 1 else "between"
+        role = "left end" if memory.index == 0 else "right end" if memory.index == memory.n - 1 else "between"
     return Status(robot=memory.robot, tick=tick, role=role, state=memory.state)
 
 
@@ -135,6 +141,21 @@ def ready_at(index: int, n: int, params: ControllerParams) -> float:
 def climb_start(index: int, n: int) -> float:
     """When the robot in slot `index` starts its climb: two wave slots after the later of its two signs."""
     return (max(index, n - 1 - index) + SIGN_SLOTS) * HOP
+
+
+def line_problems(xs: Sequence[float], headings: Sequence[float], laser: bool) -> list[str]:
+    """Why a start line cannot run the ladder (empty when it can): the scenario refuses it with these, so that a
+    run does not start only for its robots to stand still."""
+    problems = [] if laser else ["controller ladder needs the laser (sensors.laser = true)"]
+    gaps = np.diff(np.sort(np.asarray(xs, dtype=float)))
+    if gaps.size and (gaps.max() - gaps.min() > EVEN or gaps.min() < MIN_SPACING or gaps.max() > MAX_SPACING):
+        problems.append(
+            f"controller ladder needs robots evenly spaced {MIN_SPACING}-{MAX_SPACING} m apart along x, got gaps "
+            f"{gaps.min():.3g}-{gaps.max():.3g} m"
+        )
+    if any(abs(wrap(heading - UP)) > TURNED for heading in headings):
+        problems.append("controller ladder needs every robot facing +y (heading 90) at the start")
+    return problems
 
 
 def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Command, Memory]:
@@ -178,7 +199,9 @@ def _start(obs: Observation, memory: Memory) -> Memory:
     gaps = [face + HALF_WIDTH for face in faces if face is not None]
     spacing = sum(gaps) / len(gaps) if gaps else 1.0
     problem = "" if MIN_SPACING <= spacing <= MAX_SPACING else f"spacing {spacing:.2f} m unsupported"
-    if abs(wrap(obs.heading - UP)) > 0.05:
+    if len(gaps) == 2 and abs(gaps[0] - gaps[1]) > EVEN:
+        problem = f"uneven line: {gaps[0]:.2f} m to the left, {gaps[1]:.2f} m to the right"
+    if abs(wrap(obs.heading - UP)) > TURNED:
         problem = "not facing +y at the start"
     return replace(memory, left_face=left, right_face=right, spacing=spacing, problem=problem)
 

@@ -306,19 +306,21 @@ def test_lockstep_equals_fallin_sim_float_for_float(processes, name, profile, n,
     assert report["closest_approach"] == expected["closest_approach"]
 
 
-def test_fallin_run_controller_reaches_every_robot_process(processes):
-    """`fallin run --controller exchange` reaches the robots through the world's claim reply: the lockstep run ends
-    on the floats of `fallin sim --controller exchange`, which are not the paper controller's."""
+@pytest.mark.parametrize("name", ["exchange", "ladder"])
+def test_fallin_run_controller_reaches_every_robot_process(processes, name):
+    """`fallin run --controller NAME` reaches the robots through the world's claim reply: the lockstep run ends
+    on the floats of `fallin sim --controller NAME`, which are not the paper controller's."""
     load = functools.partial(scenarios.load, "random", profile="lifelike", robots=4, seed=1002, max_time=20.0)
-    expected = simulate(load(controller="exchange")).to_dict()
+    expected = simulate(load(controller=name)).to_dict()
     assert final_positions(expected) != final_positions(simulate(load()).to_dict())
     case = Case("random", "lifelike", 4, 1002, 20.0, expected)
-    run = processes.start("run", *case.args(), "--controller", "exchange", "--clock", "lockstep", "--json")
+    run = processes.start("run", *case.args(), "--controller", name, "--clock", "lockstep", "--json")
     assert run.finish() in (0, 1), run.err[-20:]
     report = run.summary()
     assert report["late_commands"] == {} and report["missed_ticks"] == {} and report["rejected"] == {}
     assert final_positions(report) == final_positions(expected)  # ==, not approx
-    assert report["ticks"] == expected["ticks"] == 200
+    assert report["ticks"] == expected["ticks"]
+    assert expected["ticks"] == 200 if name == "exchange" else expected["converged"]  # ladder: sorted in 20 s
 
 
 def test_identical_replicas_claim_distinct_ids_and_sort(processes, tmp_path):

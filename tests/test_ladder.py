@@ -86,14 +86,27 @@ def test_without_a_laser_a_robot_says_so_and_stands_still() -> None:
     assert ladder.status(memory, 0).state == "no laser"
 
 
-def test_an_unsupported_line_is_reported_and_nobody_moves() -> None:
-    scenario = _scenario(4, 3, spacing=2.0)
+def test_a_line_the_ladder_cannot_run_is_refused_when_the_scenario_loads() -> None:
+    with pytest.raises(sc.ScenarioError, match=r"evenly spaced 0.6-1.1 m apart along x, got gaps 1-3 m"):
+        sc.load("paper-a", controller="ladder")  # x = 2, 6, 1, 3
+    with pytest.raises(sc.ScenarioError, match=r"needs the laser"):
+        sc.load("random", robots=4, profile="ideal", controller="ladder")
+    with pytest.raises(sc.ScenarioError, match=r"facing \+y"):
+        sc.from_dict(
+            {"name": "t", "robots": [{"id": 1, "x": 0.0, "heading": 0}, {"id": 2, "x": 1.0}]}, controller="ladder"
+        )
+
+
+def test_robots_on_a_line_they_cannot_run_say_why_and_stand_still() -> None:
+    # Past the scenario's check (a world built from a scenario edited in code): each robot refuses by itself.
+    scenario = _scenario(4, 3)
+    wide = tuple(dataclasses.replace(spec, x=2.0 * spec.x) for spec in scenario.robots)
     memories: dict[int, ladder.Memory] = {}
 
     def observe(observations: Any, commands: Any, latest: dict[int, ladder.Memory], state: Any) -> None:
         memories.update(latest)
 
-    summary = simulate(dataclasses.replace(scenario, max_time=5.0), observers=(observe,))
+    summary = simulate(dataclasses.replace(scenario, robots=wide, max_time=5.0), observers=(observe,))
     assert not summary.sorted
     assert {ladder.status(m, 0).state for m in memories.values()} == {"spacing 2.00 m unsupported"}
     assert all(abs(r.x - r.x0) < 1e-9 and abs(r.y - r.y0) < 1e-9 for r in summary.robots)
