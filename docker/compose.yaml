@@ -98,6 +98,8 @@ services:
       - ${SEED:?set SEED in docker/.env}
       - --profile
       - ${PROFILE:?set PROFILE in docker/.env}
+      - --controller
+      - ${CONTROLLER:?set CONTROLLER in docker/.env}
       - --clock
       - ${CLOCK:?set CLOCK in docker/.env}
       - --run

@@ -38,7 +38,7 @@ CONSTRAINTS = DOCKER / "constraints.txt"
 ENV_FILE = DOCKER / ".env"
 DOCKERFILE = DOCKER / "Dockerfile"
 SERVICES = {"router", "world", "recorder", "robot"}
-RUN_VARIABLES = ("SCENARIO", "SEED", "PROFILE", "CLOCK", "RUN", "ROBOTS")
+RUN_VARIABLES = ("SCENARIO", "SEED", "PROFILE", "CONTROLLER", "CLOCK", "RUN", "ROBOTS")
 
 
 # --- compose's .env and ${VAR} interpolation -------------------------------------------------------------------
@@ -197,7 +197,11 @@ def test_env_file_documents_the_run_variables():
     check_run(values["RUN"])
     # The default run is a real one: the scenario loads with that many robots, and compose's replicas match it.
     loaded = scenarios.load(
-        values["SCENARIO"], profile=values["PROFILE"], robots=int(values["ROBOTS"]), seed=int(values["SEED"])
+        values["SCENARIO"],
+        profile=values["PROFILE"],
+        robots=int(values["ROBOTS"]),
+        seed=int(values["SEED"]),
+        controller=values["CONTROLLER"],
     )
     assert len(loaded.robots) == int(values["ROBOTS"])
 
@@ -221,7 +225,7 @@ def test_commands_carry_the_env_values(compose, env):
         env["CLOCK"],
         env["RUN"],
     )
-    assert (world.seed, world.robots) == (int(env["SEED"]), int(env["ROBOTS"]))
+    assert (world.seed, world.robots, world.controller) == (int(env["SEED"]), int(env["ROBOTS"]), env["CONTROLLER"])
     assert world.json, "the world prints its summary as JSON, so `docker compose logs world` can be parsed"
     assert world.start_timeout >= 60, "replicas come up slowly; the world must wait for them"
     recorder = parse_fallin(command_argv(services["recorder"]))
