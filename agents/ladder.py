@@ -35,10 +35,10 @@ process and lockstep runs; HOP allows one tick more). Without a laser the robots
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
-import numpy as np
 from msgspec import Struct
 from msgspec.structs import replace
 
@@ -147,15 +147,20 @@ def line_problems(xs: Sequence[float], headings: Sequence[float], laser: bool) -
     """Why a start line cannot run the ladder (empty when it can): the scenario refuses it with these, so that a
     run does not start only for its robots to stand still."""
     problems = [] if laser else ["controller ladder needs the laser (sensors.laser = true)"]
-    gaps = np.diff(np.sort(np.asarray(xs, dtype=float)))
-    if gaps.size and (gaps.max() - gaps.min() > EVEN or gaps.min() < MIN_SPACING or gaps.max() > MAX_SPACING):
+    ordered = sorted(xs)
+    gaps = [b - a for a, b in itertools.pairwise(ordered)]
+    if gaps and (max(gaps) - min(gaps) > EVEN or not _supported(min(gaps)) or not _supported(max(gaps))):
         problems.append(
             f"controller ladder needs robots evenly spaced {MIN_SPACING}-{MAX_SPACING} m apart along x, got gaps "
-            f"{gaps.min():.3g}-{gaps.max():.3g} m"
+            f"{min(gaps):.3g}-{max(gaps):.3g} m"
         )
     if any(abs(wrap(heading - UP)) > TURNED for heading in headings):
         problems.append("controller ladder needs every robot facing +y (heading 90) at the start")
     return problems
+
+
+def _supported(spacing: float) -> bool:
+    return MIN_SPACING - 1e-6 <= spacing <= MAX_SPACING + 1e-6  # 1e-6: the grid's x are k * spacing, rounded
 
 
 def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Command, Memory]:
@@ -189,16 +194,15 @@ def _start(obs: Observation, memory: Memory) -> Memory:
     memory = replace(memory, t=obs.t, heading=obs.heading, line_y=obs.y, target_y=obs.y)
     if obs.laser is None:
         return memory
-    dx, dy = _hits(obs)
-    on_line = np.abs(dy) < LINE_BAND
+    on_line = [(dx, dy) for dx, dy in _hits(obs) if abs(dy) < LINE_BAND]
     faces = []
     for side in (-1, 1):
-        ahead = dx[on_line & (side * dx > HALF_WIDTH)] * side
-        faces.append(float(ahead.min()) if ahead.size and ahead.min() < 3.0 * MAX_SPACING else None)
+        ahead = [side * dx for dx, _ in on_line if side * dx > HALF_WIDTH]
+        faces.append(min(ahead) if ahead and min(ahead) < 3.0 * MAX_SPACING else None)
     left, right = faces
     gaps = [face + HALF_WIDTH for face in faces if face is not None]
     spacing = sum(gaps) / len(gaps) if gaps else 1.0
-    problem = "" if MIN_SPACING <= spacing <= MAX_SPACING else f"spacing {spacing:.2f} m unsupported"
+    problem = "" if _supported(spacing) else f"spacing {spacing:.2f} m unsupported"
     if len(gaps) == 2 and abs(gaps[0] - gaps[1]) > EVEN:
         problem = f"uneven line: {gaps[0]:.2f} m to the left, {gaps[1]:.2f} m to the right"
     if abs(wrap(obs.heading - UP)) > TURNED:
@@ -206,38 +210,40 @@ def _start(obs: Observation, memory: Memory) -> Memory:
     return replace(memory, left_face=left, right_face=right, spacing=spacing, problem=problem)
 
 
-def _hits(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
-    """Every laser return as a point (dx, dy) from the robot, in world axes."""
+def _hits(obs: Observation) -> list[tuple[float, float]]:
+    """Every laser return as a point (dx, dy) from the robot, in world axes. (Plain Python: a robot process
+    imports no numpy, and the ladder reads its laser only at the start and at its swap instants.)"""
     scan = obs.laser
     assert scan is not None
-    ranges = np.asarray(scan.ranges, dtype=float)
-    angles = obs.heading + scan.angle_min + scan.angle_increment * np.arange(ranges.size)
-    hit = np.isfinite(ranges) & (ranges <= scan.range_max)
-    return ranges[hit] * np.cos(angles[hit]), ranges[hit] * np.sin(angles[hit])
+    start, step = obs.heading + scan.angle_min, scan.angle_increment
+    return [
+        (r * math.cos(start + i * step), r * math.sin(start + i * step))
+        for i, r in enumerate(scan.ranges)
+        if r <= scan.range_max  # inf (no return) is not
+    ]
 
 
-def _column(obs: Observation, side: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+def _column(obs: Observation, side: int, spacing: float) -> tuple[list[float], list[float]]:
     """The laser hits on the body in the column `side` (-1 left, +1 right) of the robot's: their heights (dy)
     and their distances along x."""
-    dx, dy = _hits(obs)
-    ahead = side * dx
-    mine = (ahead > spacing - HALF_WIDTH - COLUMN) & (ahead < spacing + HALF_WIDTH + COLUMN)
-    return dy[mine], ahead[mine]
+    near, far = spacing - HALF_WIDTH - COLUMN, spacing + HALF_WIDTH + COLUMN
+    mine = [(dy, side * dx) for dx, dy in _hits(obs) if near < side * dx < far]
+    return [dy for dy, _ in mine], [ahead for _, ahead in mine]
 
 
 def _risen(obs: Observation, memory: Memory) -> bool:
     """Has the left neighbour, level with this robot until now, lifted by SEEN_RISE? (A turn on the spot, the
     other wave's sign, raises its top by 5 cm at most.)"""
     heights = _column(obs, -1, memory.spacing)[0]
-    return bool(heights.size) and float(heights.max()) > HALF_LENGTH + SEEN_RISE
+    return bool(heights) and max(heights) > HALF_LENGTH + SEEN_RISE
 
 
 def _turned(obs: Observation, memory: Memory) -> bool:
     """Has the right neighbour turned counter-clockwise on the spot? Its top left corner, the highest point of
     its near face (in view even when this robot has lifted and it has not), comes TURN_SEEN closer."""
     assert memory.right_face is not None
-    heights, near = _column(obs, +1, memory.spacing)
-    return bool(heights.size) and float(near.min()) < memory.right_face - TURN_SEEN
+    near = _column(obs, +1, memory.spacing)[1]
+    return bool(near) and min(near) < memory.right_face - TURN_SEEN
 
 
 def _wave_slot(t: float) -> int:
@@ -274,11 +280,11 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     ready = max(ready_at(memory.index, memory.n, params), ready_at(partner, memory.n, params))
     if not 0 <= partner < memory.n or obs.t < ready - 1e-6:
         return memory
-    heights = _column(obs, side, memory.spacing)[0] * memory.facing  # as seen facing up
-    if heights.size == 0:
+    heights = [dy * memory.facing for dy in _column(obs, side, memory.spacing)[0]]  # as seen facing up
+    if not heights:
         partner_above = memory.facing < 0
     else:
-        lowest, highest = float(heights.min()), float(heights.max())
+        lowest, highest = min(heights), max(heights)
         centre = lowest + HALF_LENGTH if lowest > 0.02 else highest - HALF_LENGTH
         if abs(centre) < rung(memory.n) / 2:
             return replace(memory, problem=f"partner level with me at {obs.t:.1f} s")

@@ -55,6 +55,14 @@ def test_lifelike_runs_sort_untouched_on_the_initial_set(n: int, seeds: tuple[in
             assert report["convergence_time"] <= 3 * report["bound"], seed
 
 
+@pytest.mark.parametrize("spacing", [ladder.MIN_SPACING, ladder.MAX_SPACING])
+def test_the_ends_of_the_supported_spacing_sort_untouched(spacing: float) -> None:
+    scenario = _scenario(16, 2, spacing=spacing)
+    summary = simulate(scenario)
+    assert summary.sorted and summary.converged
+    assert summary.collisions == 0 and summary.position_set_error < 0.02
+
+
 def test_the_waves_give_every_robot_its_slot_index_and_the_team_size() -> None:
     scenario = _scenario(13, 7)
     start = {spec.id: spec.x for spec in scenario.robots}
