@@ -4,18 +4,15 @@ lifelike runs that end sorted on the initial set of positions."""
 from __future__ import annotations
 
 import math
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
 
 import pytest
+from fixed_seeds import lifelike_reports
 from msgspec.structs import replace
 
 from agents import exchange as ex
 from agents import exchange_motion as motion
 from agents.params import ControllerParams
 from agents.wire import Fiducial, LaserScan, Observation
-from tools.inprocess import simulate
-from world import scenario as sc
 
 PARAMS = ControllerParams(name="exchange")
 
@@ -122,12 +119,6 @@ def test_the_partner_of_an_instant_alternates_between_the_two_neighbours() -> No
             assert upper == lower_of_upper
 
 
-def _run(args: tuple[int, int, float]) -> dict:
-    n, seed, fiducial_range = args
-    data = {"name": "random", "random": {"count": n}, "sensors": {"fiducial_range": fiducial_range}}
-    return simulate(sc.from_dict(data, robots=n, seed=seed, controller="exchange", max_time=300.0)).to_dict()
-
-
 # Regression seeds, not a success rate: with columns and four lanes all 12 of seeds 1001-1012 converge within
 # 300 s, untouched; these four are the ones this test has always run. Since robots still coming down decide
 # too, seed 1002 ends 0.17 m off (three hand-overs in a row took a partner a few cm short of its slot), the
@@ -140,8 +131,7 @@ def _run(args: tuple[int, int, float]) -> dict:
     ids=["8 robots", "16 robots", "8 robots, 8 m fiducial range"],
 )
 def test_lifelike_runs_end_sorted_on_the_initial_set(n: int, seeds: tuple[int, ...], fiducial_range: float) -> None:
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        reports = list(pool.map(_run, [(n, seed, fiducial_range) for seed in seeds]))
+    reports = lifelike_reports("exchange", n, seeds, fiducial_range)
     for seed, report in zip(seeds, reports, strict=True):
         assert report["sorted"] and report["converged"], (seed, report["convergence_time"])
         assert report["position_set_error"] < 0.2, seed

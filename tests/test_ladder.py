@@ -5,17 +5,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import pytest
+from fixed_seeds import lifelike_reports
 from msgspec.structs import replace
 
 from agents import ladder
 from agents.params import ControllerParams
 from agents.wire import LaserScan, Observation
-from tools import sweep
 from tools.inprocess import simulate
 from world import scenario as sc
 
@@ -23,14 +21,6 @@ from world import scenario as sc
 def _scenario(n: int, seed: int, **sections: Any) -> sc.Scenario:
     data = {"name": "random", "random": {"count": n, "spacing": sections.pop("spacing", 1.0)}, **sections}
     return sc.from_dict(data, robots=n, seed=seed, controller="ladder", max_time=300.0)
-
-
-def _run(args: tuple[int, int, float]) -> dict[str, Any]:
-    n, seed, fiducial_range = args
-    scenario = _scenario(n, seed, sensors={"fiducial_range": fiducial_range})
-    report = simulate(scenario).to_dict()
-    report["bound"] = sweep.physical_bound(scenario)
-    return report
 
 
 # Regression seeds, not a success rate (the 50-seed sweeps in the README are that). The ladder uses no fiducial:
@@ -41,8 +31,7 @@ def _run(args: tuple[int, int, float]) -> dict[str, Any]:
     ids=["8 robots", "16 robots", "8 robots, 8 m fiducial range", "64 robots"],
 )
 def test_lifelike_runs_sort_untouched_on_the_initial_set(n: int, seeds: tuple[int, ...], fiducial_range: float) -> None:
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        reports = list(pool.map(_run, [(n, seed, fiducial_range) for seed in seeds]))
+    reports = lifelike_reports("ladder", n, seeds, fiducial_range)
     for seed, report in zip(seeds, reports, strict=True):
         assert report["sorted"] and report["converged"], (seed, report["convergence_time"])
         assert report["position_set_error"] < 0.02, seed
