@@ -64,6 +64,7 @@ EVEN = 0.05  # m: the largest difference between two gaps of the start line (eve
 TURNED = 0.05  # rad off +y at the start that a robot refuses
 COLUMN = 0.1  # m either side of a column's body within which a laser hit belongs to that column
 LINE_BAND = 0.3  # m: at the start, a laser hit this close in y to the robot is on the line
+BOTTOM_IN_VIEW = 0.02  # m: a partner's lowest hit this far above the laser's horizon is its bottom edge
 AT_REST = 0.01  # m of height error, and rad of heading error, that count as arrived
 STEER_OVER = 0.1  # m: a move along the axis this long also steers out an x error (a shorter one turning would
 # still be turning when it arrives)
@@ -96,7 +97,6 @@ class Memory(Struct, frozen=True):
     target_y: float = 0.0
     side: int = 0  # the direction of the swap under way: +1 right (over the top), -1 left (underneath)
     facing: int = 1  # +1 up, -1 down: each swap turns a robot half round
-    swaps: int = 0
     problem: str = ""
 
     @property
@@ -223,26 +223,26 @@ def _hits(obs: Observation) -> list[tuple[float, float]]:
     ]
 
 
-def _column(obs: Observation, side: int, spacing: float) -> tuple[list[float], list[float]]:
-    """The laser hits on the body in the column `side` (-1 left, +1 right) of the robot's: their heights (dy)
-    and their distances along x."""
+def _column(hits: list[tuple[float, float]], side: int, spacing: float) -> tuple[list[float], list[float]]:
+    """Of the laser `hits`, those on the body in the column `side` (-1 left, +1 right) of the robot's: their
+    heights (dy) and their distances along x."""
     near, far = spacing - HALF_WIDTH - COLUMN, spacing + HALF_WIDTH + COLUMN
-    mine = [(dy, side * dx) for dx, dy in _hits(obs) if near < side * dx < far]
+    mine = [(dy, side * dx) for dx, dy in hits if near < side * dx < far]
     return [dy for dy, _ in mine], [ahead for _, ahead in mine]
 
 
-def _risen(obs: Observation, memory: Memory) -> bool:
+def _risen(hits: list[tuple[float, float]], memory: Memory) -> bool:
     """Has the left neighbour, level with this robot until now, lifted by SEEN_RISE? (A turn on the spot, the
     other wave's sign, raises its top by 5 cm at most.)"""
-    heights = _column(obs, -1, memory.spacing)[0]
+    heights = _column(hits, -1, memory.spacing)[0]
     return bool(heights) and max(heights) > HALF_LENGTH + SEEN_RISE
 
 
-def _turned(obs: Observation, memory: Memory) -> bool:
+def _turned(hits: list[tuple[float, float]], memory: Memory) -> bool:
     """Has the right neighbour turned counter-clockwise on the spot? Its top left corner, the highest point of
     its near face (in view even when this robot has lifted and it has not), comes TURN_SEEN closer."""
     assert memory.right_face is not None
-    near = _column(obs, +1, memory.spacing)[1]
+    near = _column(hits, +1, memory.spacing)[1]
     return bool(near) and min(near) < memory.right_face - TURN_SEEN
 
 
@@ -257,9 +257,10 @@ def _waves(obs: Observation, memory: Memory) -> Memory:
     right end, each robot giving the sign at the wave slot after its neighbour's. The slots of the two are the
     robot's index from the left and from the right, so their sum is n - 1."""
     index, from_right = memory.index, memory.from_right
-    if index is None and (memory.left_face is None or _risen(obs, memory)):
+    hits = _hits(obs)
+    if index is None and (memory.left_face is None or _risen(hits, memory)):
         index = 0 if memory.left_face is None else _wave_slot(obs.t)
-    if from_right is None and (memory.right_face is None or _turned(obs, memory)):
+    if from_right is None and (memory.right_face is None or _turned(hits, memory)):
         from_right = 0 if memory.right_face is None else _wave_slot(obs.t)
     n = index + from_right + 1 if index is not None and from_right is not None else None
     if n is not None and memory.robot > n:
@@ -280,12 +281,12 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     ready = max(ready_at(memory.index, memory.n, params), ready_at(partner, memory.n, params))
     if not 0 <= partner < memory.n or obs.t < ready - 1e-6:
         return memory
-    heights = [dy * memory.facing for dy in _column(obs, side, memory.spacing)[0]]  # as seen facing up
+    heights = [dy * memory.facing for dy in _column(_hits(obs), side, memory.spacing)[0]]  # as seen facing up
     if not heights:
         partner_above = memory.facing < 0
     else:
         lowest, highest = min(heights), max(heights)
-        centre = lowest + HALF_LENGTH if lowest > 0.02 else highest - HALF_LENGTH
+        centre = lowest + HALF_LENGTH if lowest > BOTTOM_IN_VIEW else highest - HALF_LENGTH
         if abs(centre) < rung(memory.n) / 2:
             return replace(memory, problem=f"partner level with me at {obs.t:.1f} s")
         partner_above = centre * memory.facing > 0.0
@@ -323,7 +324,7 @@ def _move(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[C
         elif HOP <= since < 2 * HOP:
             command = replace(command, angular=-params.max_turn_rate)
     if arrived and memory.phase in (CLIMB, LEVEL):
-        memory = replace(memory, phase=REST, phase_ticks=0, swaps=memory.swaps + (memory.phase == LEVEL))
+        memory = replace(memory, phase=REST, phase_ticks=0)
     return command, memory
 
 

@@ -320,7 +320,10 @@ def test_fallin_run_controller_reaches_every_robot_process(processes, name):
     assert report["late_commands"] == {} and report["missed_ticks"] == {} and report["rejected"] == {}
     assert final_positions(report) == final_positions(expected)  # ==, not approx
     assert report["ticks"] == expected["ticks"]
-    assert expected["ticks"] == 200 if name == "exchange" else expected["converged"]  # ladder: sorted in 20 s
+    if name == "exchange":
+        assert expected["ticks"] == 200  # not converged: it ran the whole 20 s
+    else:
+        assert expected["converged"]  # the ladder sorts 4 robots well within 20 s
 
 
 def test_identical_replicas_claim_distinct_ids_and_sort(processes, tmp_path):

@@ -115,12 +115,12 @@ def test_a_partner_out_of_view_rests_lower() -> None:
     # higher: in order.
     params = ControllerParams(name="ladder")
     empty = LaserScan(angle_min=-math.pi / 2, angle_increment=math.pi / 179, range_max=8.0, ranges=(math.inf,) * 180)
-    t = ladder.ready_at(0, 2, params)
-    instant = math.ceil(t / ladder.ROUND / 2) * 2  # an even instant: slot 0 pairs to its right
+    ready = ladder.ready_at(0, 2, params)
+    instant = math.ceil(ready / ladder.ROUND / 2) * 2  # the first even instant: slot 0 pairs to its right
     memory = ladder.Memory(robot=2, dt=0.1, spacing=1.0, index=0, from_right=1, n=2, phase=ladder.REST)
     obs = Observation(robot=2, tick=1, t=instant * ladder.ROUND, y=0.6, heading=math.pi / 2, laser=empty)
     assert ladder._decide(obs, memory, params).phase == ladder.SWAP
     assert ladder._decide(obs, replace(memory, facing=-1), params).phase == ladder.REST
-    early = replace(obs, t=(instant - 2) * ladder.ROUND)  # before the pair is surely ready: no turn
-    if early.t < t:
-        assert ladder._decide(early, memory, params).phase == ladder.REST
+    early = replace(obs, t=(instant - 2) * ladder.ROUND)  # the even instant before: the pair is not surely ready
+    assert early.t < ready
+    assert ladder._decide(early, memory, params).phase == ladder.REST
