@@ -2,13 +2,14 @@
 
 Each controller is a module with the same three pure functions as `agents.controller` (the paper's):
 `initial_memory(robot, seed)`, `step(observation, memory, params) -> (command, memory)` and
-`status(memory, tick)`. The in-process simulator and the robot process look the controller up here, so a
+`status(memory, tick)`; one that cannot run from every start also has `line_problems(xs, headings, laser)`,
+which the scenario loader asks. The in-process simulator and the robot process look the controller up here, so a
 name works wherever parameters travel (scenario files, `fallin sim --controller`, the claim reply).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,10 +25,16 @@ class Controller:
     initial_memory: Callable[[int, int], Any]
     step: Callable[[Observation, Any, ControllerParams], tuple[Command, Any]]
     status: Callable[[Any, int], Status]
+    line_problems: Callable[[Sequence[float], Sequence[float], bool], list[str]]
+    """Why a start line (the robots' x and headings, and whether they have a laser) cannot run this controller."""
+
+
+def _any_line(xs: Sequence[float], headings: Sequence[float], laser: bool) -> list[str]:
+    return []
 
 
 def _of(module: Any) -> Controller:
-    return Controller(module.initial_memory, module.step, module.status)
+    return Controller(module.initial_memory, module.step, module.status, getattr(module, "line_problems", _any_line))
 
 
 CONTROLLERS: dict[str, Controller] = {

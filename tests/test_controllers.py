@@ -4,6 +4,7 @@ error that names the key."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from dataclasses import replace
@@ -25,6 +26,10 @@ def test_the_registry_holds_the_three_controllers_and_paper_is_the_default() -> 
     assert controllers.get("paper").step is controller.step
     assert controllers.get("exchange").step is exchange.step
     assert controllers.get("ladder").step is ladder.step
+    # The scenario asks each controller whether it can run from a start line; only the ladder has conditions.
+    uneven = ([0.0, 1.0, 3.0], [math.pi / 2] * 3, True)
+    assert controllers.get("paper").line_problems(*uneven) == controllers.get("exchange").line_problems(*uneven) == []
+    assert controllers.get("ladder").line_problems is ladder.line_problems and ladder.line_problems(*uneven)
     assert ControllerParams().name == "paper"
     assert sc.load("paper-a").profile.controller.name == "paper"
 
