@@ -46,7 +46,7 @@ from msgspec.structs import replace
 
 from agents import controller
 from agents import exchange_motion as motion
-from agents.controller import keyed_uniform, role_of, wrap
+from agents.controller import keyed_uniform, odometry_dx, role_of
 from agents.exchange_motion import CLIMB, DESCEND, REST, REST_BAND, TRAVEL, WAIT
 from agents.params import ControllerParams
 from agents.wire import Command, Fiducial, Observation, Status
@@ -164,15 +164,7 @@ def _odometry(obs: Observation, memory: Memory) -> Memory:
     if memory.t is None:
         rest_y = first_rest_height(memory.robot)
         return replace(memory, t=obs.t, heading=obs.heading, rest_y=rest_y, phase_since=obs.t)
-    dt = obs.t - memory.t
-    turn = wrap(obs.heading - memory.heading)
-    if abs(turn) > 1e-9:
-        along = (math.sin(obs.heading) - math.sin(memory.heading)) / turn
-        across = (math.cos(memory.heading) - math.cos(obs.heading)) / turn
-    else:
-        along, across = math.cos(memory.heading), math.sin(memory.heading)
-    # Body frame (forward, left) to world x: forward * cos(h) - left * sin(h), averaged over the arc.
-    dx = dt * (memory.linear * along - memory.lateral * across)
+    dx = odometry_dx(memory.heading, obs.heading, memory.linear, memory.lateral, obs.t - memory.t)
     return replace(memory, t=obs.t, heading=obs.heading, x=memory.x + dx)
 
 

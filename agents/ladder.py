@@ -42,7 +42,7 @@ from collections.abc import Sequence
 from msgspec import Struct
 from msgspec.structs import replace
 
-from agents.controller import wrap
+from agents.controller import odometry_dx, wrap
 from agents.params import ControllerParams
 from agents.wire import Command, Observation, Status
 
@@ -177,14 +177,13 @@ def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Co
 
 
 def _odometry(obs: Observation, memory: Memory) -> Memory:
-    """x from the last command, integrated along the arc between the two measured headings; at the first
-    observation, what the start line looks like."""
+    """x from the last command (`controller.odometry_dx`); at the first observation, what the start line looks
+    like."""
     if memory.t is None:
         return _start(obs, memory)
     dt = obs.t - memory.t
-    turn = wrap(obs.heading - memory.heading)
-    along = (math.sin(obs.heading) - math.sin(memory.heading)) / turn if abs(turn) > 1e-9 else math.cos(obs.heading)
-    return replace(memory, t=obs.t, dt=dt or memory.dt, heading=obs.heading, x=memory.x + dt * memory.linear * along)
+    dx = odometry_dx(memory.heading, obs.heading, memory.linear, 0.0, dt)
+    return replace(memory, t=obs.t, dt=dt or memory.dt, heading=obs.heading, x=memory.x + dx)
 
 
 def _start(obs: Observation, memory: Memory) -> Memory:
