@@ -1,34 +1,35 @@
-"""The ladder controller: robots that sort by swapping places with the robot beside them on the line, each
-showing its rank by the height it rests at.
+"""The ladder controller: robots that sort by swapping places with the robot beside them on the line, in the
+rounds of odd-even transposition, so that n rounds sort any order.
 
 The exchange controller swaps rank neighbours, who stand on average n/3 slots apart and often cannot see each
 other: odd-even transposition on those pairs needs about n^2/4 swaps of n/3 m each (tools.bench.
 transposition_model: 1544 s at n = 64 with no overhead at all). The ladder runs odd-even transposition on the
-robots' *places* instead: each swap is between two robots in neighbouring slots, one slot apart, and n rounds
-sort any order. What makes that possible with the paper's information is a code in the robots' motion:
+robots' *places* instead: each swap is between two robots in neighbouring slots, one slot apart.
 
-- **Rungs.** Every robot rests in its slot's column at the height of its rank, y0 + BASE + rung * (r - 1): a
-  robot's laser (8 m, noise-free geometry) reads the rank order of the robot one column over from its height.
-  A robot rests facing +y or -y, and its laser (180 degrees) sees that half-plane: a neighbour beyond it by more
-  than half a body is out of view, and a robot infers that from seeing nothing in that column (the schedule
-  guarantees that the neighbour is there and at rest).
 - **Start waves.** To take turns, a robot must know its slot's index k (pairs (k, k + 1) with k + j even swap at
   instant j) and, to know whether a slot beyond it exists, the team's size n. Both come from two waves through
   the line at its start, at once: the left end (nothing to its left) lifts by LIFT at t = 0 and each robot lifts
   one HOP after it sees its left neighbour lift, so robot k lifts at k * HOP; the right end turns on the spot and
   back, and each robot turns one HOP after its right neighbour, at (n - 1 - k) * HOP. Every robot has the clock,
-  so the two times give k and n. Each robot can then tell when any slot's robot has surely climbed to its rung
-  (`ready_at`), so a pair's first turn needs no look.
+  so the two times give k and n. Each robot can then tell when any slot's robot surely rests square, ready
+  (`ready_at`), so a pair's first swap needs no look.
 - **Rounds.** Instants j * ROUND (`ladder_plan.round_time`, from the tick and the drive's bounds). A robot decides at
-  the first observation at or after an instant (within LATE_TICKS: a coarse tick, a late or missed observation). A
-  pair swaps when the left one rests higher (it has the higher rank); a partner whose height cannot be told from the
-  robot's own is passed over until the next instant. The two cross in one half circle each, turning clockwise by pi
-  until the measured heading says so: the right-mover over the top of the pair's strip, the left-mover underneath,
-  each forward or backing as it faces, and both end facing the other way (facing down, a robot sees the half-plane
-  below, and a partner it does not see rests higher). A pair's move stays between its two columns, and the pairs of
-  one instant are disjoint, so no path ever meets another robot's: there is no collision avoidance to run.
+  the first observation at or after an instant (within LATE_TICKS: a coarse tick, a late or missed observation, a
+  clock a little off). A pair swaps when the left one has the higher rank: each robot reads its neighbours' ranks
+  from their fiducials, as it sees them resting in the columns beside its own since the last instant (one
+  missed reading does not hide a neighbour). A robot that has not seen its partner waits for it until the instant
+  is LATE_TICKS old, and then lets the instant pass, as its partner does when it cannot see the robot.
+- **Swaps.** The two cross in one half circle each, one over the top of the pair's strip and one underneath,
+  each forward or backing, until the measured heading says the half turn is done; both end facing the other way.
+  At even instants the right-mover goes over the top (both turn clockwise), at odd ones underneath (both turn
+  counter-clockwise): a robot that swaps at consecutive instants turns back and forth, so the error of a heading
+  dead-reckoned with a scale error (Stage's `odom_error`) grows with its net turn, a few half turns at most,
+  instead of with every turn it makes (odd-even transposition at n = 64: a median robot's net turn is 1 half
+  turn, against 31 when every swap turns clockwise). A pair's move stays between its two columns, and the pairs
+  of one instant are disjoint, so no path ever meets another robot's: there is no collision avoidance to run.
 - **The set.** Slots are the start line's x, spaced evenly (the robot measures the spacing at t = 0); a robot
-  tracks its x by odometry (exact while it touches nobody), so the team ends on the set it started from.
+  tracks its x by the wheel odometry and corrects it at each instant by the gaps its laser sees to its resting
+  neighbours, so that the team ends on the set it started from.
 
 The tick, the body's footprint and the drive's bounds come from the parameters (`agents/controllers/
 ladder_plan.py` works out the timetable and the geometry from them). Limits: the line must be evenly spaced,
@@ -48,7 +49,7 @@ from msgspec.structs import replace
 
 from agents.controllers import ladder_plan as plan
 from agents.controllers.kinematics import odometry_dx, wrap
-from agents.controllers.ladder_plan import BASE, EVEN, LIFT, MAX_SPACING, SEEN_RISE, TURNED, UP, rung
+from agents.controllers.ladder_plan import EVEN, LIFT, MAX_SPACING, SEEN_RISE, TURNED, UP
 from agents.params import ControllerParams
 from agents.wire import Command, Observation, Status
 
@@ -61,12 +62,19 @@ RELOCATE_WITHIN = 0.3  # m: a neighbour's gap that puts the robot further off th
 NEXT_COLUMN = 1.5  # spacings: a laser hit nearer than this along x, beyond the robot's own body, is on the
 # neighbour's body (the column after it starts at 2 spacings less half a body), however far the two have drifted
 LINE_BAND = 0.3  # m: at the start, a laser hit this close in y to the robot is on the line
-BOTTOM_IN_VIEW = 0.02  # m: a partner's lowest hit this far above the laser's horizon is its bottom edge
+ID_WINDOW = 0.3  # of a spacing: a fiducial this close along x to a neighbouring column's resting place, and
+# within ID_HEIGHT of the robot's height, is that column's robot (a robot passing by in a swap is further off)
+ID_HEIGHT = 0.5  # m: two robots' dead-reckoned heights drift apart by a few cm a swap
+LEVEL_COLUMNS = 2  # columns either side whose resting robots' fiducials give the line's height and direction
+LEVEL_BAND = ID_HEIGHT  # m: a fiducial further than this from the robot's height is a robot in a swap
+LEVEL_GAIN = 0.7  # of the measured offsets taken out at each instant (the finder's bearing is noisy)
+LEVEL_STEP = (0.15, 0.05)  # m and rad: the most one instant moves the y and heading biases, so that a fit
+# thrown by a robot still moving cannot throw the robot
 AT_REST = 0.01  # m of height error, and rad of heading error, that count as arrived
 STEER_OVER = 0.1  # m: a move along the axis this long also steers out an x error (a shorter one turning would
 # still be turning when it arrives)
 
-LINE, CLIMB, REST, SWAP, LEVEL = ("line", "climb", "rest", "swap", "level")
+LINE, SETTLE, REST, SWAP, LEVEL = ("line", "settle", "rest", "swap", "level")
 
 
 class Memory(Struct, frozen=True):
@@ -91,11 +99,16 @@ class Memory(Struct, frozen=True):
     phase_ticks: int = 0
     slot: float = 0.0  # the x of the slot it owns or is moving to
     target_y: float = 0.0
-    side: int = 0  # the direction of the swap under way: +1 right (over the top), -1 left (underneath)
+    side: int = 0  # the direction of the swap under way: +1 right, -1 left
+    turn: int = -1  # its half circle's: -1 clockwise (the right-mover over the top), +1 counter-clockwise
     facing: int = 1  # +1 up, -1 down: each swap turns a robot half round
     decided: int = -1  # the last swap instant the robot has decided at
-    doubts: int = 0  # swap instants passed over because the partner's rung could not be told from its own
+    left_id: int | None = None  # the robots seen resting in the columns to the left and right since the last
+    right_id: int | None = None  # instant (by their fiducials)
+    doubts: int = 0  # swap instants passed over because the partner was not seen
     wheels: tuple[float, float] | None = None  # the wheel odometry's last (x, y), on a base that reports it
+    y_bias: float = 0.0  # how far the observed y and heading are off the line the neighbours rest on, as the
+    heading_bias: float = 0.0  # fiducials of the resting robots either side show it (`_levelled`)
     problem: str = ""
 
     @property
@@ -130,9 +143,12 @@ def line_problems(xs: Sequence[float], headings: Sequence[float], laser: bool, p
 
 def step(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Command, Memory]:
     """One control cycle: the command for `obs.tick` and the memory to keep."""
+    obs = replace(obs, y=obs.y - memory.y_bias, heading=wrap(obs.heading - memory.heading_bias))
     memory = _odometry(obs, memory, params)
     if obs.laser is None or memory.problem:
         return Command(memory.robot, obs.tick), replace(memory, problem=memory.problem or "no laser", linear=0.0)
+    if memory.phase != SWAP:
+        memory = _neighbours(obs, memory)
     if memory.phase == LINE:
         memory = _waves(obs, memory, params)
     elif memory.phase in (REST, LEVEL):  # squaring up after a swap is no reason to miss an instant
@@ -252,19 +268,56 @@ def due_instant(t: float, decided: int, params: ControllerParams) -> int | None:
     return instant
 
 
-def partner_above(heights: list[float], facing: int, team: int, params: ControllerParams) -> bool | None:
-    """Whether the partner, whose laser hits are at `heights` (dy from the robot), rests on a higher rung: None
-    when its centre is within half a rung of the robot's own height (it cannot be told). A partner not seen at
-    all rests lower than the robot by more than half a body, on the side the robot's laser does not look."""
-    if not heights:
-        return facing < 0
-    upright = [dy * facing for dy in heights]  # as seen facing up
-    lowest, highest = min(upright), max(upright)
-    half = plan.half_length(params)
-    centre = lowest + half if lowest > BOTTOM_IN_VIEW else highest - half
-    if abs(centre) < rung(team) / 2:
-        return None
-    return centre * facing > 0.0
+def _neighbours(obs: Observation, memory: Memory) -> Memory:
+    """The ranks of the robots resting in the columns beside the robot's, from their fiducials (the one seen
+    last on each side). The fiducial finder's bearing is relative to the heading, as the laser's is."""
+    if memory.spacing <= 0.0:
+        return memory
+    window = ID_WINDOW * memory.spacing
+    seen: dict[int, int] = {}
+    for fiducial in obs.fiducials:
+        angle = obs.heading + fiducial.bearing
+        dx, dy = fiducial.range * math.cos(angle), fiducial.range * math.sin(angle)
+        for side in (-1, 1):
+            if abs(dx - side * memory.spacing) < window and abs(dy) < ID_HEIGHT:
+                seen[side] = fiducial.id
+    if not seen:
+        return memory
+    return replace(memory, left_id=seen.get(-1, memory.left_id), right_id=seen.get(1, memory.right_id))
+
+
+def _levelled(obs: Observation, memory: Memory) -> Memory:
+    """The y and heading biases moved toward what the resting neighbours show: a straight line fitted to their
+    fiducials' heights against x, within LEVEL_COLUMNS columns, has the robot's height error as its offset and
+    its heading error as its slope (a heading off by e tilts every bearing by e). Each robot levels itself
+    with the robots around it, so the line stays straight and level whatever each one's odometry says."""
+    if memory.spacing <= 0.0:
+        return memory
+    points = []
+    for fiducial in obs.fiducials:
+        angle = obs.heading + fiducial.bearing
+        dx, dy = fiducial.range * math.cos(angle), fiducial.range * math.sin(angle)
+        column = round(dx / memory.spacing)
+        if 0 < abs(column) <= LEVEL_COLUMNS and abs(dx - column * memory.spacing) < ID_WINDOW * memory.spacing:
+            if abs(dy) < LEVEL_BAND:
+                points.append((dx, dy))
+    if not points:
+        return memory
+    sxx = sum(dx * dx for dx, _ in points)
+    sx, sy = sum(dx for dx, _ in points), sum(dy for _, dy in points)
+    sxy = sum(dx * dy for dx, dy in points)
+    count = len(points)
+    det = count * sxx - sx * sx
+    if len({round(dx / memory.spacing) for dx, _ in points}) < 2 or det <= 1e-9:
+        slope, offset = 0.0, sy / count
+    else:
+        slope, offset = (count * sxy - sx * sy) / det, (sxx * sy - sx * sxy) / det
+    most_y, most_heading = LEVEL_STEP
+    return replace(
+        memory,
+        y_bias=memory.y_bias + max(-most_y, min(most_y, LEVEL_GAIN * offset)),
+        heading_bias=memory.heading_bias + max(-most_heading, min(most_heading, LEVEL_GAIN * math.atan(slope))),
+    )
 
 
 def relocated(hits: list[tuple[float, float]], memory: Memory, params: ControllerParams) -> float:
@@ -288,29 +341,32 @@ def relocated(hits: list[tuple[float, float]], memory: Memory, params: Controlle
 
 
 def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
-    """At a swap instant, swap with this instant's partner if the pair is out of order: the left one rests
-    higher. A partner that cannot be told from the robot's own rung is passed over at this instant and looked at
-    again at the next one (its partner sees the same tie and stays too)."""
+    """At a swap instant, swap with this instant's partner if the pair is out of order: the left one has the
+    higher rank. A partner not seen since the last instant is waited for until the instant is LATE_TICKS old
+    (its partner, not seeing it either, lets the instant pass too)."""
     assert memory.index is not None and memory.n is not None
     instant = due_instant(obs.t, memory.decided, params)
     if instant is None:
         return memory
-    memory = replace(memory, decided=instant)
     side = 1 if (memory.index + instant) % 2 == 0 else -1
     partner = memory.index + side
+    at = instant * plan.round_time(params)
     ready = max(plan.ready_at(memory.index, memory.n, params), plan.ready_at(partner, memory.n, params))
-    if not 0 <= partner < memory.n or instant * plan.round_time(params) < ready - params.tick / 2:
-        return memory
-    hits = _hits(obs)
-    if abs(obs.t - instant * plan.round_time(params)) < params.tick / 2:  # on time: the neighbours are at rest
-        memory = replace(memory, x=relocated(hits, memory, params))
-    heights = _column(hits, side, memory.spacing, params)[0]
-    above = partner_above(heights, memory.facing, memory.n, params)
-    if above is None:
-        return replace(memory, doubts=memory.doubts + 1)
-    if above == (side < 0):
+    if not 0 <= partner < memory.n or at < ready - params.tick / 2:
+        return replace(memory, decided=instant, left_id=None, right_id=None)
+    partner_id = memory.right_id if side > 0 else memory.left_id
+    if partner_id is None:
+        if obs.t - at < plan.LATE_TICKS * params.tick - params.tick / 2:
+            return memory  # looked for again at the next observation
+        return replace(memory, decided=instant, doubts=memory.doubts + 1, left_id=None, right_id=None)
+    if abs(obs.t - at) < params.tick / 2:  # on time: the neighbours are at rest
+        memory = _levelled(obs, memory)
+        memory = replace(memory, x=relocated(_hits(obs), memory, params))
+    memory = replace(memory, decided=instant, left_id=None, right_id=None)
+    if (memory.robot > partner_id) == (side > 0):
         slot = memory.slot + side * memory.spacing
-        return replace(memory, phase=SWAP, phase_ticks=0, side=side, slot=slot, index=partner)
+        turn = -1 if instant % 2 == 0 else 1
+        return replace(memory, phase=SWAP, phase_ticks=0, side=side, turn=turn, slot=slot, index=partner)
     return memory
 
 
@@ -321,23 +377,24 @@ def swap_command(obs: Observation, memory: Memory, params: ControllerParams) -> 
     rung's height, so that a drive a little faster or slower, or a start a little off, still ends there."""
     ticks = plan.arc_ticks(memory.spacing, params)
     rate = math.pi / (ticks * params.tick)
-    end = -memory.facing * UP  # a clockwise half turn from facing * UP
-    left = (obs.heading - end) % (2 * math.pi)  # clockwise angle still to turn, in [0, 2 pi)
+    direction = memory.turn
+    end = -memory.facing * UP
+    left = (direction * (end - obs.heading)) % (2 * math.pi)  # angle still to turn, in [0, 2 pi)
     if left > 1.5 * math.pi:  # turned past the end
         left = 0.0
     dt = params.tick  # a command acts for one tick, however long ago the last observation was
     if left <= rate * dt / 2 or memory.phase_ticks >= 2 * ticks:
         return None
     turn = min(rate, left / dt)
-    sign = memory.side * memory.facing  # forward (+1) or backing (-1)
+    sign = -direction * memory.side * memory.facing  # forward (+1) or backing (-1): whichever starts it up or down
     speed = memory.spacing / 2 * turn
     if left > PURSUE_UNTIL:
         ux, uy = sign * math.cos(obs.heading), sign * math.sin(obs.heading)
         dx, dy = memory.slot - memory.x, memory.target_y - obs.y
         curvature = 2 * (ux * dy - uy * dx) / max(dx * dx + dy * dy, 1e-9)  # left of the motion is +
-        if curvature < -1e-6:  # a clockwise circle reaches the end
-            speed = min(turn / -curvature, params.max_speed)
-    return sign * speed, -turn
+        if direction * curvature > 1e-6:  # a circle turning the robot's way reaches the end
+            speed = min(turn / abs(curvature), params.max_speed)
+    return sign * speed, direction * turn
 
 
 def _move(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Command, Memory]:
@@ -352,8 +409,8 @@ def _move(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[C
         slack = params.tick / 2  # the robots' clocks disagree by far less than half a tick
         lifted = memory.index is not None and obs.t >= memory.index * hop - slack
         memory = replace(memory, target_y=memory.line_y + (LIFT if lifted else 0.0))
-        if memory.n is not None and obs.t >= plan.climb_start(memory.index or 0, memory.n, params) - slack:
-            memory = replace(memory, phase=CLIMB, target_y=memory.line_y + BASE + rung(memory.n) * (memory.robot - 1))
+        if memory.n is not None and obs.t >= plan.settle_start(memory.index or 0, memory.n, params) - slack:
+            memory = replace(memory, phase=SETTLE, target_y=memory.line_y + LIFT)
     command, arrived = _hold(obs, memory, params)
     if memory.phase == LINE and memory.from_right is not None:
         since = obs.t - memory.from_right * hop + params.tick / 2
@@ -361,7 +418,7 @@ def _move(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[C
             command = replace(command, angular=params.max_turn_rate)
         elif hop <= since < 2 * hop:
             command = replace(command, angular=-params.max_turn_rate)
-    if arrived and memory.phase in (CLIMB, LEVEL):
+    if arrived and memory.phase in (SETTLE, LEVEL):
         memory = replace(memory, phase=REST, phase_ticks=0)
     return command, memory
 

@@ -24,11 +24,8 @@ LATE_TICKS = 2  # ticks after a swap instant within which a robot that missed th
 LIFT = 0.15  # m the first wave lifts each robot
 SEEN_RISE = 0.08  # m a neighbour's top must rise to count as its sign
 TURN_SEEN = 0.02  # m a neighbour's near face must come closer to count as turned
-SIGN_SLOTS = 2  # wave slots from a robot's last sign to its climb: the turn and its undoing take one each
-BASE = 0.5  # m from the line to the lowest rung
-RUNG = 0.1  # m between rungs, at most
-LADDER_SPAN = 7.0  # m from the lowest rung to the highest: the laser (8 m) sees one from the other a column over
-SETTLE = 0.5  # s of margin after a climb's computed end
+SIGN_SLOTS = 2  # wave slots from a robot's last sign to its settling: the turn and its undoing take one each
+SETTLE = 0.5  # s from a robot's last wave sign to its first swap: squaring up after the turn sign, with margin
 MIN_SPACING = 0.6  # m: the least spacing, for a body no larger than the Pioneer
 MAX_SPACING = 1.1  # m: the widest spacing a round is timed for
 CLEARANCE = 0.01  # m between two neighbours' bodies turning on the spot at once
@@ -74,25 +71,15 @@ def supported(spacing: float, params: ControllerParams) -> bool:
     return min_spacing(params) - 1e-6 <= spacing <= MAX_SPACING + 1e-6  # 1e-6: the grid's x are k * spacing
 
 
-def rung(n: int) -> float:
-    """The height between two ranks' rungs in a team of `n`."""
-    return RUNG if n < 2 else min(RUNG, LADDER_SPAN / (n - 1))
-
-
-def climb_time(n: int, params: ControllerParams) -> float:
-    """How long after its start a climb to the highest rung of a team of `n` has surely ended (s)."""
-    return (BASE - LIFT + rung(n) * (n - 1)) / params.max_speed + SETTLE
-
-
-def climb_start(index: int, n: int, params: ControllerParams) -> float:
-    """When the robot in slot `index` starts its climb: two wave slots after the later of its two signs."""
+def settle_start(index: int, n: int, params: ControllerParams) -> float:
+    """When the robot in slot `index` has given both wave signs: two wave slots after the later of the two."""
     return (max(index, n - 1 - index) + SIGN_SLOTS) * hop(params)
 
 
 def ready_at(index: int, n: int, params: ControllerParams) -> float:
-    """When the robot in slot `index` has surely climbed to its rung: it starts when both waves have passed it
-    and its turn is undone."""
-    return climb_start(index, n, params) + climb_time(n, params)
+    """When the robot in slot `index` surely rests square, ready to swap: both waves have passed it and its turn
+    sign is undone."""
+    return settle_start(index, n, params) + SETTLE
 
 
 def line_problems(xs: Sequence[float], headings: Sequence[float], laser: bool, params: ControllerParams) -> list[str]:
