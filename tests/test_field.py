@@ -267,7 +267,8 @@ def test_profiles_other_than_field_have_no_errors() -> None:
     ],
 )
 def test_lifelike_keeps_its_floats(golden: str, args: list[str]) -> None:
-    """The summaries were written by `fallin sim ... --profile lifelike --json` before the errors existed."""
+    """The summaries were written by `fallin sim ... --profile lifelike --json` before the errors existed (the
+    ladder's again when the controller changed, with main's world: its paper summaries held)."""
     result = fallin("sim", *args, "--profile", "lifelike", "--json")
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout) == json.loads((GOLDEN / golden).read_text())

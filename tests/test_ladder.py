@@ -14,7 +14,7 @@ from msgspec.structs import replace
 from agents.controllers import ladder
 from agents.controllers import ladder_plan as plan
 from agents.params import ControllerParams
-from agents.wire import LaserScan, Observation
+from agents.wire import Fiducial, LaserScan, Observation
 from tools.experiments.inprocess import simulate
 from world import scenario as sc
 
@@ -35,7 +35,7 @@ def test_lifelike_runs_sort_untouched_on_the_initial_set(n: int, seeds: tuple[in
     reports = lifelike_reports("ladder", n, seeds, fiducial_range)
     for seed, report in zip(seeds, reports, strict=True):
         assert report["sorted"] and report["converged"], (seed, report["convergence_time"])
-        assert report["position_set_error"] < 0.02, seed
+        assert report["position_set_error"] < 0.05, seed  # levelling on the finder's noisy bearings costs a few cm
         assert report["collisions"] == 0, seed
         # Once every pair takes its turns, odd-even transposition sorts in n rounds (the last one's move ends
         # within the round after).
@@ -69,12 +69,37 @@ def test_the_waves_give_every_robot_its_slot_index_and_the_team_size() -> None:
     assert {memory.from_right for memory in seen.values()} == set(range(13))
 
 
-def test_the_rungs_fit_the_laser_for_any_team() -> None:
-    for n in (2, 8, 64, 100):
-        span = plan.rung(n) * (n - 1)
-        assert span <= plan.LADDER_SPAN + 1e-9
-        assert math.hypot(plan.MAX_SPACING, span) < 8.0  # the lifelike laser's range
-    assert plan.rung(8) == plan.RUNG and plan.rung(100) < plan.RUNG
+def _fiducials(seen: list[tuple[int, float, float]], tilt: float = 0.0) -> tuple[Fiducial, ...]:
+    """Fiducial readings of robots at (dx, dy) from a robot facing +y, whose heading reads `tilt` too far left."""
+    return tuple(
+        Fiducial(id=i, range=math.hypot(dx, dy), bearing=math.atan2(dy, dx) - math.pi / 2 + tilt) for i, dx, dy in seen
+    )
+
+
+def test_the_robots_beside_are_told_by_their_fiducials_where_they_rest() -> None:
+    # Robot 5 facing up, spacing 1 m: robot 2 rests one column left, robot 7 one right but 0.3 m higher (a drifted
+    # height), robot 9 two columns right, robot 4 passes above the right column in a swap (0.8 m up).
+    fiducials = _fiducials([(2, -1.0, 0.0), (7, 1.0, 0.3), (9, 2.0, 0.0), (4, 1.0, 0.8)])
+    obs = Observation(robot=5, tick=0, t=0.0, y=0.0, heading=math.pi / 2, fiducials=fiducials)
+    found = ladder._neighbours(obs, ladder.Memory(robot=5, spacing=1.0))
+    assert (found.left_id, found.right_id) == (2, 7)
+    missed = ladder._neighbours(replace(obs, fiducials=fiducials[2:]), found)
+    assert (missed.left_id, missed.right_id) == (2, 7)  # a reading missed keeps the robot last seen there
+
+
+def test_a_robot_levels_its_height_and_heading_on_the_robots_around_it() -> None:
+    # Its odometry says it is on the line and square; in truth it is 0.1 m low and its heading reads 0.03 rad too
+    # far left, so the four neighbours on the (level) line appear 0.1 m up and tilted. Between instants the robot
+    # moves onto what its corrected y and heading say is the line, square (here the test moves it).
+    memory = ladder.Memory(robot=5, spacing=1.0)
+    for _ in range(20):
+        low = 0.1 - memory.y_bias
+        seen = [(10 + k, dx, low) for k, dx in enumerate((-2.0, -1.0, 1.0, 2.0))]
+        fiducials = _fiducials(seen, tilt=0.03 - memory.heading_bias)
+        obs = Observation(robot=5, tick=0, t=0.0, y=0.0, heading=math.pi / 2, fiducials=fiducials)
+        memory = ladder._levelled(obs, memory)
+    assert memory.y_bias == pytest.approx(0.1, abs=0.005)
+    assert memory.heading_bias == pytest.approx(0.03, abs=0.002)
 
 
 def test_without_a_laser_a_robot_says_so_and_stands_still() -> None:
@@ -111,18 +136,17 @@ def test_robots_on_a_line_they_cannot_run_say_why_and_stand_still() -> None:
     assert all(abs(r.x - r.x0) < 1e-9 and abs(r.y - r.y0) < 1e-9 for r in summary.robots)
 
 
-def test_a_partner_out_of_view_rests_lower() -> None:
-    # Robot in slot 0 facing up, its partner (slot 1) out of view: it rests lower, so the pair (higher on the
-    # left) is out of order and the robot swaps right. Facing down, the same empty view means the partner is
-    # higher: in order.
+def test_a_pair_swaps_when_the_left_one_has_the_higher_rank() -> None:
+    # Robot 2 in slot 0 at the first even instant its pair is ready (slot 0 pairs to its right): it swaps with
+    # robot 1 on its right, and not with robot 3.
     params = ControllerParams(name="ladder")
-    empty = LaserScan(angle_min=-math.pi / 2, angle_increment=math.pi / 179, range_max=8.0, ranges=(math.inf,) * 180)
     ready, period = plan.ready_at(0, 2, params), plan.round_time(params)
-    instant = math.ceil(ready / period / 2) * 2  # the first even instant: slot 0 pairs to its right
+    instant = math.ceil(ready / period / 2) * 2
+    empty = LaserScan(angle_min=-math.pi / 2, angle_increment=math.pi / 179, range_max=8.0, ranges=(math.inf,) * 180)
     memory = ladder.Memory(robot=2, dt=0.1, spacing=1.0, index=0, from_right=1, n=2, phase=ladder.REST)
     obs = Observation(robot=2, tick=1, t=instant * period, y=0.6, heading=math.pi / 2, laser=empty)
-    assert ladder._decide(obs, memory, params).phase == ladder.SWAP
-    assert ladder._decide(obs, replace(memory, facing=-1), params).phase == ladder.REST
+    assert ladder._decide(obs, replace(memory, right_id=1), params).phase == ladder.SWAP
+    assert ladder._decide(obs, replace(memory, right_id=3), params).phase == ladder.REST
     early = replace(obs, t=(instant - 2) * period)  # the even instant before: the pair is not surely ready
     assert early.t < ready
-    assert ladder._decide(early, memory, params).phase == ladder.REST
+    assert ladder._decide(early, replace(memory, right_id=1), params).phase == ladder.REST

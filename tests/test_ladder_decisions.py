@@ -1,6 +1,6 @@
 """The ladder's decisions one by one, as pure functions: its timetable from the parameters, deciding at the first
-observation of an instant, telling a partner's rung, retrying a tie, steering a swap onto its slot, correcting x
-by the neighbours' gaps, and refusing at load what it cannot run."""
+observation of an instant, waiting for a partner not seen, steering a swap onto its slot, correcting x by the
+neighbours' gaps, and refusing at load what it cannot run."""
 
 from __future__ import annotations
 
@@ -78,36 +78,22 @@ def test_a_decision_falls_on_the_first_observation_of_an_instant_once() -> None:
     assert ladder.due_instant(4.8, 1, COARSE) == 2
 
 
-def test_a_partner_is_above_below_or_cannot_be_told() -> None:
-    half = plan.half_length(PIONEER)
-    # Facing up, the laser sees a partner from its own horizon (0) up: its centre is half a body below its top,
-    # or half a body above its bottom edge when that is in view.
-    assert ladder.partner_above([0.0, half + 0.1], 1, 8, PIONEER) is True
-    assert ladder.partner_above([0.0, half - 0.1], 1, 8, PIONEER) is False
-    assert ladder.partner_above([0.0, half + 0.02], 1, 8, PIONEER) is None  # within half a rung: a tie
-    assert ladder.partner_above([0.1, 0.3], 1, 8, PIONEER) is True  # its bottom edge 0.1 m up
-    assert ladder.partner_above([], 1, 8, PIONEER) is False  # out of view facing up: lower
-    assert ladder.partner_above([], -1, 8, PIONEER) is True
-
-
 def _resting(index: int = 0, **fields: object) -> ladder.Memory:
     base = ladder.Memory(robot=3, t=0.0, dt=0.1, spacing=1.0, index=index, from_right=1 - index, n=2)
     return replace(base, **{"phase": ladder.REST, **fields})
 
 
-def test_a_tie_is_passed_over_and_decided_at_the_next_instant(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_partner_not_seen_is_waited_for_then_passed_over_until_the_next_instant() -> None:
     period = plan.round_time(PIONEER)
     first = math.ceil(plan.ready_at(0, 2, PIONEER) / period / 2) * 2  # an even instant: slot 0 pairs right
-    level = [(1.0 - 0.19, dy) for dy in (0.0, 0.1, 0.22)]  # the partner's near face, its top level with ours
-    lower = [(1.0 - 0.19, dy) for dy in (0.0, 0.05)]  # its top 0.05 m up: centre 0.17 m below (out of order)
-    views = {first: level, first + 2: lower}
-    monkeypatch.setattr(ladder, "_hits", lambda obs: views[round(obs.t / period)])
     scan = LaserScan(angle_min=-math.pi / 2, angle_increment=math.pi / 179, range_max=8.0, ranges=(math.inf,) * 180)
     obs = Observation(robot=3, tick=1, t=first * period, y=0.7, heading=math.pi / 2, laser=scan)
-    tied = ladder._decide(obs, _resting(), PIONEER)
-    assert (tied.phase, tied.doubts, tied.decided) == (ladder.REST, 1, first)
-    assert ladder.status(tied, 0).state == "rest"  # not stopped for good
-    later = ladder._decide(replace(obs, t=(first + 2) * period), tied, PIONEER)
+    waiting = ladder._decide(obs, _resting(), PIONEER)
+    assert (waiting.phase, waiting.doubts, waiting.decided) == (ladder.REST, 0, -1)  # looked for at the next tick
+    passed = ladder._decide(replace(obs, t=first * period + 2 * PIONEER.tick), waiting, PIONEER)
+    assert (passed.phase, passed.doubts, passed.decided) == (ladder.REST, 1, first)
+    assert ladder.status(passed, 0).state == "rest"  # not stopped for good
+    later = ladder._decide(replace(obs, t=(first + 2) * period), replace(passed, right_id=1), PIONEER)
     assert (later.phase, later.side, later.index) == (ladder.SWAP, 1, 1)
 
 

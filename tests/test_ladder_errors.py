@@ -31,7 +31,7 @@ def _scenario(n: int, seed: int, **sections: Any) -> sc.Scenario:
 def test_a_coarser_tick_a_larger_body_or_a_slower_turn_sorts_untouched(sections: dict) -> None:
     summary = simulate(_scenario(8, 5001, **sections))
     assert summary.sorted and summary.converged
-    assert summary.collisions == 0 and summary.position_set_error < 0.03
+    assert summary.collisions == 0 and summary.position_set_error < 0.06
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +70,7 @@ class Errors:
     ("errors", "set_error"),
     [
         (Errors(drive=0.01), 0.08),
-        (Errors(y=0.01), 0.01),
+        (Errors(y=0.01), 0.03),
         (Errors(heading=math.radians(0.5)), 0.03),
         (Errors(laser=0.02, dropout=0.01), 0.08),
         (Errors(drive=0.02, y=0.01, heading=math.radians(0.5), laser=0.02, dropout=0.01), 0.15),

@@ -1,10 +1,8 @@
 """The ladder controller: robots that sort by swapping places with the robot beside them on the line, in the
 rounds of odd-even transposition, so that n rounds sort any order.
 
-The exchange controller swaps rank neighbours, who stand on average n/3 slots apart and often cannot see each
-other: odd-even transposition on those pairs needs about n^2/4 swaps of n/3 m each (tools.bench.
-transposition_model: 1544 s at n = 64 with no overhead at all). The ladder runs odd-even transposition on the
-robots' *places* instead: each swap is between two robots in neighbouring slots, one slot apart.
+Where the exchange controller swaps rank neighbours, n/3 slots apart on average (docs/controllers.md), the ladder
+runs odd-even transposition on the robots' *places*: each swap is between two robots one slot apart.
 
 - **Start waves.** To take turns, a robot must know its slot's index k (pairs (k, k + 1) with k + j even swap at
   instant j) and, to know whether a slot beyond it exists, the team's size n. Both come from two waves through
@@ -48,13 +46,13 @@ from msgspec import Struct
 from msgspec.structs import replace
 
 from agents.controllers import ladder_plan as plan
+from agents.controllers import ladder_sight as sight
 from agents.controllers.kinematics import odometry_dx, wrap
 from agents.controllers.ladder_plan import EVEN, LIFT, MAX_SPACING, SEEN_RISE, TURNED, UP
 from agents.params import ControllerParams
 from agents.wire import Command, Observation, Status
 
-PURSUE_UNTIL = 0.3  # rad of the half turn left below which the swap runs at its planned speed (the pursuit's
-# circle is ill-conditioned that close to its end)
+PURSUE_UNTIL = 0.3  # rad of the half turn left below which the swap runs at planned speed (pursuit is ill-posed)
 WAVE_SLACK = 0.25  # hops: a neighbour's sign is seen one or two ticks (half a hop or a hop) after its slot, and a
 # clock that reads a little off still puts it in the right one
 RELOCATE_GAIN = 0.5  # of the way toward where a neighbour's gap puts the robot (both sides of a gap correct)
@@ -62,14 +60,6 @@ RELOCATE_WITHIN = 0.3  # m: a neighbour's gap that puts the robot further off th
 NEXT_COLUMN = 1.5  # spacings: a laser hit nearer than this along x, beyond the robot's own body, is on the
 # neighbour's body (the column after it starts at 2 spacings less half a body), however far the two have drifted
 LINE_BAND = 0.3  # m: at the start, a laser hit this close in y to the robot is on the line
-ID_WINDOW = 0.3  # of a spacing: a fiducial this close along x to a neighbouring column's resting place, and
-# within ID_HEIGHT of the robot's height, is that column's robot (a robot passing by in a swap is further off)
-ID_HEIGHT = 0.5  # m: two robots' dead-reckoned heights drift apart by a few cm a swap
-LEVEL_COLUMNS = 2  # columns either side whose resting robots' fiducials give the line's height and direction
-LEVEL_BAND = ID_HEIGHT  # m: a fiducial further than this from the robot's height is a robot in a swap
-LEVEL_GAIN = 0.7  # of the measured offsets taken out at each instant (the finder's bearing is noisy)
-LEVEL_STEP = (0.15, 0.05)  # m and rad: the most one instant moves the y and heading biases, so that a fit
-# thrown by a robot still moving cannot throw the robot
 AT_REST = 0.01  # m of height error, and rad of heading error, that count as arrived
 STEER_OVER = 0.1  # m: a move along the axis this long also steers out an x error (a shorter one turning would
 # still be turning when it arrives)
@@ -78,9 +68,8 @@ LINE, SETTLE, REST, SWAP, LEVEL = ("line", "settle", "rest", "swap", "level")
 
 
 class Memory(Struct, frozen=True):
-    """What a robot keeps between observations. x is odometry (relative to the start); `index` is the slot's
-    place on the line (0 at the left end) once the first wave has passed, `n` the team's size once the second
-    has."""
+    """What a robot keeps between observations: x (odometry, from the start), its slot's `index` and the team's
+    size `n` once the waves have passed."""
 
     robot: int
     t: float | None = None
@@ -125,8 +114,7 @@ def initial_memory(robot: int, seed: int) -> Memory:
 
 
 def status(memory: Memory, tick: int) -> Status:
-    """The robot's status: its place on the line as its role (left end, between, right end), its phase as its
-    state."""
+    """The robot's status: its place on the line as its role, its phase as its state."""
     if memory.index is None or memory.n is None:
         role = "unplaced"
     elif memory.n == 1:
@@ -269,54 +257,25 @@ def due_instant(t: float, decided: int, params: ControllerParams) -> int | None:
 
 
 def _neighbours(obs: Observation, memory: Memory) -> Memory:
-    """The ranks of the robots resting in the columns beside the robot's, from their fiducials (the one seen
-    last on each side). The fiducial finder's bearing is relative to the heading, as the laser's is."""
+    """The ranks of the robots resting beside the robot (`ladder_sight.beside`); a side not seen keeps its last."""
     if memory.spacing <= 0.0:
         return memory
-    window = ID_WINDOW * memory.spacing
-    seen: dict[int, int] = {}
-    for fiducial in obs.fiducials:
-        angle = obs.heading + fiducial.bearing
-        dx, dy = fiducial.range * math.cos(angle), fiducial.range * math.sin(angle)
-        for side in (-1, 1):
-            if abs(dx - side * memory.spacing) < window and abs(dy) < ID_HEIGHT:
-                seen[side] = fiducial.id
-    if not seen:
-        return memory
-    return replace(memory, left_id=seen.get(-1, memory.left_id), right_id=seen.get(1, memory.right_id))
+    left, right = sight.beside(obs, memory.spacing)
+    return replace(
+        memory, left_id=memory.left_id if left is None else left, right_id=memory.right_id if right is None else right
+    )
 
 
 def _levelled(obs: Observation, memory: Memory) -> Memory:
-    """The y and heading biases moved toward what the resting neighbours show: a straight line fitted to their
-    fiducials' heights against x, within LEVEL_COLUMNS columns, has the robot's height error as its offset and
-    its heading error as its slope (a heading off by e tilts every bearing by e). Each robot levels itself
-    with the robots around it, so the line stays straight and level whatever each one's odometry says."""
-    if memory.spacing <= 0.0:
+    """The y and heading biases moved toward what the resting neighbours show (`ladder_sight.offsets`)."""
+    offsets = sight.offsets(obs, memory.spacing) if memory.spacing > 0.0 else None
+    if offsets is None:
         return memory
-    points = []
-    for fiducial in obs.fiducials:
-        angle = obs.heading + fiducial.bearing
-        dx, dy = fiducial.range * math.cos(angle), fiducial.range * math.sin(angle)
-        column = round(dx / memory.spacing)
-        if 0 < abs(column) <= LEVEL_COLUMNS and abs(dx - column * memory.spacing) < ID_WINDOW * memory.spacing:
-            if abs(dy) < LEVEL_BAND:
-                points.append((dx, dy))
-    if not points:
-        return memory
-    sxx = sum(dx * dx for dx, _ in points)
-    sx, sy = sum(dx for dx, _ in points), sum(dy for _, dy in points)
-    sxy = sum(dx * dy for dx, dy in points)
-    count = len(points)
-    det = count * sxx - sx * sx
-    if len({round(dx / memory.spacing) for dx, _ in points}) < 2 or det <= 1e-9:
-        slope, offset = 0.0, sy / count
-    else:
-        slope, offset = (count * sxy - sx * sy) / det, (sxx * sy - sx * sxy) / det
-    most_y, most_heading = LEVEL_STEP
+    (offset, tilt), (gain_y, gain_heading), (most_y, most_heading) = offsets, sight.LEVEL_GAIN, sight.LEVEL_STEP
     return replace(
         memory,
-        y_bias=memory.y_bias + max(-most_y, min(most_y, LEVEL_GAIN * offset)),
-        heading_bias=memory.heading_bias + max(-most_heading, min(most_heading, LEVEL_GAIN * math.atan(slope))),
+        y_bias=memory.y_bias + max(-most_y, min(most_y, gain_y * offset)),
+        heading_bias=memory.heading_bias + max(-most_heading, min(most_heading, gain_heading * tilt)),
     )
 
 
