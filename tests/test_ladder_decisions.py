@@ -11,6 +11,7 @@ from msgspec.structs import replace
 
 from agents.controllers import ladder
 from agents.controllers import ladder_plan as plan
+from agents.controllers import ladder_sight as sight
 from agents.params import ControllerParams
 from agents.wire import MAX_LABEL, MAX_ROBOTS, LaserScan, Observation, Status, decode, encode
 from world import scenario as sc
@@ -64,18 +65,18 @@ def test_what_the_ladder_cannot_run_is_refused_at_load_with_the_reason(sections:
 
 def test_a_decision_falls_on_the_first_observation_of_an_instant_once() -> None:
     period = plan.round_time(PIONEER)
-    assert ladder.due_instant(7 * period, 6, PIONEER) == 7
+    assert plan.due_instant(7 * period, 6, PIONEER) == 7
     # A tick between instants, a late or a missed observation: the next one decides, within LATE_TICKS.
-    assert ladder.due_instant(7 * period + 0.1, 6, PIONEER) == 7
-    assert ladder.due_instant(7 * period + plan.LATE_TICKS * 0.1, 6, PIONEER) == 7
-    assert ladder.due_instant(7 * period + (plan.LATE_TICKS + 1) * 0.1, 6, PIONEER) is None
-    assert ladder.due_instant(7 * period + 0.1, 7, PIONEER) is None  # decided already
+    assert plan.due_instant(7 * period + 0.1, 6, PIONEER) == 7
+    assert plan.due_instant(7 * period + plan.LATE_TICKS * 0.1, 6, PIONEER) == 7
+    assert plan.due_instant(7 * period + (plan.LATE_TICKS + 1) * 0.1, 6, PIONEER) is None
+    assert plan.due_instant(7 * period + 0.1, 7, PIONEER) is None  # decided already
     # A clock a little behind still reads the instant's own tick; one a tick behind is a tick early: not yet.
-    assert ladder.due_instant(7 * period - 0.0005, 6, PIONEER) == 7
-    assert ladder.due_instant(7 * period - 0.1, 6, PIONEER) is None
+    assert plan.due_instant(7 * period - 0.0005, 6, PIONEER) == 7
+    assert plan.due_instant(7 * period - 0.1, 6, PIONEER) is None
     # A 0.2 s tick never lands on the odd instants of a 2.1 s round; it now decides one tick after them.
-    assert ladder.due_instant(2.2, 0, ControllerParams(name="ladder", tick=0.2)) is None  # round 2.4 s
-    assert ladder.due_instant(4.8, 1, COARSE) == 2
+    assert plan.due_instant(2.2, 0, ControllerParams(name="ladder", tick=0.2)) is None  # round 2.4 s
+    assert plan.due_instant(4.8, 1, COARSE) == 2
 
 
 def _resting(index: int = 0, **fields: object) -> ladder.Memory:
@@ -155,7 +156,7 @@ def test_the_neighbours_gaps_correct_the_x_estimate_half_way() -> None:
 def test_a_drifted_neighbour_is_still_found_in_its_column() -> None:
     half = plan.half_width(PIONEER)
     hits = [(0.7 - half, 0.1), (2.0 - half, 0.3), (-0.2, 0.5)]  # the neighbour 0.3 m closer; the next column
-    heights, ahead = ladder._column(hits, 1, 1.0, PIONEER)
+    heights, ahead = sight.column(hits, 1, 1.0, PIONEER)
     assert heights == [0.1] and ahead == [pytest.approx(0.7 - half)]
 
 

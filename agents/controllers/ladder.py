@@ -57,8 +57,8 @@ WAVE_SLACK = 0.25  # hops: a neighbour's sign is seen one or two ticks (half a h
 # clock that reads a little off still puts it in the right one
 RELOCATE_GAIN = 0.5  # of the way toward where a neighbour's gap puts the robot (both sides of a gap correct)
 RELOCATE_WITHIN = 0.3  # m: a neighbour's gap that puts the robot further off than this is not its at-rest face
-NEXT_COLUMN = 1.5  # spacings: a laser hit nearer than this along x, beyond the robot's own body, is on the
-# neighbour's body (the column after it starts at 2 spacings less half a body), however far the two have drifted
+ABORT_MOVE = 0.12  # m a partner must have moved in a swap's first quarter (`ladder_plan.check_ticks`): one swapping
+# moves 0.23 m or more, one at rest reads as moved by the finder's noise, 5 cm at most at 1 m
 LINE_BAND = 0.3  # m: at the start, a laser hit this close in y to the robot is on the line
 AT_REST = 0.01  # m of height error, and rad of heading error, that count as arrived
 STEER_OVER = 0.1  # m: a move along the axis this long also steers out an x error (a shorter one turning would
@@ -95,6 +95,10 @@ class Memory(Struct, frozen=True):
     left_id: int | None = None  # the robots seen resting in the columns to the left and right since the last
     right_id: int | None = None  # instant (by their fiducials)
     doubts: int = 0  # swap instants passed over because the partner was not seen
+    partner: int | None = None  # the swap's partner, where its fiducial was seen CHECK_TICKS[0] into the swap,
+    partner_at: tuple[float, float] | None = None  # and whether it has since been seen swapping too
+    partner_moved: bool = False
+    aborts: int = 0  # swaps turned back because the partner was not swapping
     wheels: tuple[float, float] | None = None  # the wheel odometry's last (x, y), on a base that reports it
     y_bias: float = 0.0  # how far the observed y and heading are off the line the neighbours rest on, as the
     heading_bias: float = 0.0  # fiducials of the resting robots either side show it (`_levelled`)
@@ -166,7 +170,7 @@ def _start(obs: Observation, memory: Memory, params: ControllerParams) -> Memory
     memory = replace(memory, t=obs.t, dt=params.tick, heading=obs.heading, line_y=obs.y, target_y=obs.y)
     if obs.laser is None:
         return memory
-    on_line = [(dx, dy) for dx, dy in _hits(obs) if abs(dy) < LINE_BAND]
+    on_line = [(dx, dy) for dx, dy in sight.hits(obs) if abs(dy) < LINE_BAND]
     half = plan.half_width(params)
     faces = []
     for side in (-1, 1):
@@ -183,34 +187,10 @@ def _start(obs: Observation, memory: Memory, params: ControllerParams) -> Memory
     return replace(memory, left_face=left, right_face=right, spacing=spacing, problem=problem)
 
 
-def _hits(obs: Observation) -> list[tuple[float, float]]:
-    """Every laser return as a point (dx, dy) from the robot, in world axes. (Plain Python: a robot process
-    imports no numpy, and the ladder reads its laser only at the start and at its swap instants.)"""
-    scan = obs.laser
-    assert scan is not None
-    start, step = obs.heading + scan.angle_min, scan.angle_increment
-    return [
-        (r * math.cos(start + i * step), r * math.sin(start + i * step))
-        for i, r in enumerate(scan.ranges)
-        if r <= scan.range_max  # inf (no return) is not
-    ]
-
-
-def _column(
-    hits: list[tuple[float, float]], side: int, spacing: float, params: ControllerParams
-) -> tuple[list[float], list[float]]:
-    """Of the laser `hits`, those on the body in the column `side` (-1 left, +1 right) of the robot's: their
-    heights (dy) and their distances along x. The column is found where the laser sees it, not where the slot
-    should be: two neighbours that have drifted together or apart are still each other's neighbours."""
-    near, far = plan.half_width(params), NEXT_COLUMN * spacing
-    mine = [(dy, side * dx) for dx, dy in hits if near < side * dx < far]
-    return [dy for dy, _ in mine], [ahead for _, ahead in mine]
-
-
 def _risen(hits: list[tuple[float, float]], memory: Memory, params: ControllerParams) -> bool:
     """Has the left neighbour, level with this robot until now, lifted by SEEN_RISE? (A turn on the spot, the
     other wave's sign, raises its top by a few cm at most.)"""
-    heights = _column(hits, -1, memory.spacing, params)[0]
+    heights = sight.column(hits, -1, memory.spacing, params)[0]
     return bool(heights) and max(heights) > plan.half_length(params) + SEEN_RISE
 
 
@@ -218,7 +198,7 @@ def _turned(hits: list[tuple[float, float]], memory: Memory, params: ControllerP
     """Has the right neighbour turned counter-clockwise on the spot? Its top left corner, the highest point of
     its near face (in view even when this robot has lifted and it has not), comes `turn_seen` closer."""
     assert memory.right_face is not None
-    near = _column(hits, +1, memory.spacing, params)[1]
+    near = sight.column(hits, +1, memory.spacing, params)[1]
     return bool(near) and min(near) < memory.right_face - plan.turn_seen(params)
 
 
@@ -233,7 +213,7 @@ def _waves(obs: Observation, memory: Memory, params: ControllerParams) -> Memory
     right end, each robot giving the sign at the wave slot after its neighbour's. The slots of the two are the
     robot's index from the left and from the right, so their sum is n - 1."""
     index, from_right = memory.index, memory.from_right
-    hits = _hits(obs)
+    hits = sight.hits(obs)
     if index is None and (memory.left_face is None or _risen(hits, memory, params)):
         index = 0 if memory.left_face is None else _wave_slot(obs.t, params)
     if from_right is None and (memory.right_face is None or _turned(hits, memory, params)):
@@ -242,18 +222,6 @@ def _waves(obs: Observation, memory: Memory, params: ControllerParams) -> Memory
     if n is not None and memory.robot > n:
         return replace(memory, problem=f"rank {memory.robot} in a team of {n}")
     return replace(memory, index=index, from_right=from_right, n=n)
-
-
-def due_instant(t: float, decided: int, params: ControllerParams) -> int | None:
-    """The swap instant a robot at time `t` decides at, if any: the latest instant at or before `t`, once, and
-    only within LATE_TICKS of it. A tick that falls between instants (a coarse tick, a late or missed
-    observation, a clock a little off) decides at the first observation after the instant."""
-    period = plan.round_time(params)
-    slack = params.tick / 2  # a clock a little ahead or behind reads the instant's own tick
-    instant = math.floor((t + slack) / period)
-    if instant <= decided or t - instant * period > plan.LATE_TICKS * params.tick + slack:
-        return None
-    return instant
 
 
 def _neighbours(obs: Observation, memory: Memory) -> Memory:
@@ -289,7 +257,7 @@ def relocated(hits: list[tuple[float, float]], memory: Memory, params: Controlle
     for side in (-1, 1):
         if not 0 <= memory.index + side < memory.n:
             continue
-        ahead = _column(hits, side, memory.spacing, params)[1]
+        ahead = sight.column(hits, side, memory.spacing, params)[1]
         if not ahead:
             continue
         gap = min(ahead) + plan.half_width(params)
@@ -304,7 +272,7 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     higher rank. A partner not seen since the last instant is waited for until the instant is LATE_TICKS old
     (its partner, not seeing it either, lets the instant pass too)."""
     assert memory.index is not None and memory.n is not None
-    instant = due_instant(obs.t, memory.decided, params)
+    instant = plan.due_instant(obs.t, memory.decided, params)
     if instant is None:
         return memory
     side = 1 if (memory.index + instant) % 2 == 0 else -1
@@ -320,12 +288,12 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
         return replace(memory, decided=instant, doubts=memory.doubts + 1, left_id=None, right_id=None)
     if abs(obs.t - at) < params.tick / 2:  # on time: the neighbours are at rest
         memory = _levelled(obs, memory)
-        memory = replace(memory, x=relocated(_hits(obs), memory, params))
+        memory = replace(memory, x=relocated(sight.hits(obs), memory, params))
     memory = replace(memory, decided=instant, left_id=None, right_id=None)
     if (memory.robot > partner_id) == (side > 0):
-        slot = memory.slot + side * memory.spacing
-        turn = -1 if instant % 2 == 0 else 1
-        return replace(memory, phase=SWAP, phase_ticks=0, side=side, turn=turn, slot=slot, index=partner)
+        slot, turn = memory.slot + side * memory.spacing, -1 if instant % 2 == 0 else 1
+        swap = {"side": side, "turn": turn, "slot": slot, "index": partner, "partner": partner_id}
+        return replace(memory, phase=SWAP, phase_ticks=0, partner_at=None, partner_moved=False, **swap)
     return memory
 
 
@@ -356,8 +324,34 @@ def swap_command(obs: Observation, memory: Memory, params: ControllerParams) -> 
     return sign * speed, direction * turn
 
 
+def _checked(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
+    """In a swap's first ticks: is the partner swapping too? Its fiducial has then moved ABORT_MOVE between the
+    first two of `ladder_plan.check_ticks` (or the first tick it is seen after, until the third). One that has
+    not (it did not see the robot, or was still finishing its last swap) is not swapping, and the robot turns
+    back to its own slot before their paths meet."""
+    seen = sight.position_of(obs, memory.partner)
+    first, check, last = plan.check_ticks(memory.spacing, params)
+    if seen is None or not first <= memory.phase_ticks <= last:
+        return memory
+    at = (memory.x + seen[0], obs.y + seen[1])
+    if memory.partner_at is None:
+        return replace(memory, partner_at=at) if memory.phase_ticks < check else replace(memory, partner_moved=True)
+    if memory.phase_ticks < check:
+        return memory
+    if math.dist(at, memory.partner_at) >= ABORT_MOVE:
+        return replace(memory, partner_moved=True)
+    back = {"slot": memory.slot - memory.side * memory.spacing, "index": (memory.index or 0) - memory.side}
+    return replace(memory, phase=LEVEL, phase_ticks=0, aborts=memory.aborts + 1, **back)
+
+
 def _move(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Command, Memory]:
     """The command of the phase under way, and the next phase once it has ended."""
+    if (
+        memory.phase == SWAP
+        and not memory.partner_moved
+        and memory.phase_ticks <= plan.check_ticks(memory.spacing, params)[2]
+    ):
+        memory = _checked(obs, memory, params)
     if memory.phase == SWAP:
         arc = swap_command(obs, memory, params)
         if arc is not None:

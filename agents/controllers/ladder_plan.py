@@ -57,9 +57,29 @@ def arc_ticks(spacing: float, params: ControllerParams) -> int:
     return math.ceil(least / params.tick - 1e-6)
 
 
+def check_ticks(spacing: float, params: ControllerParams) -> tuple[int, int, int]:
+    """Ticks into a swap at which a robot notes where its partner is, checks whether it has moved since (a
+    quarter of the half circle later: a partner up to LATE_TICKS late has moved 0.77 x the radius by then), and
+    gives up looking."""
+    check = LATE_TICKS + math.ceil(arc_ticks(spacing, params) / 4)
+    return LATE_TICKS, check, check + LATE_TICKS
+
+
 def round_time(params: ControllerParams) -> float:
     """Seconds between swap instants: the half circle at the widest spacing, then squaring up."""
     return (arc_ticks(MAX_SPACING, params) + SQUARE_TICKS) * params.tick
+
+
+def due_instant(t: float, decided: int, params: ControllerParams) -> int | None:
+    """The swap instant a robot at time `t` decides at, if any: the latest instant at or before `t`, once, and
+    only within LATE_TICKS of it. A tick that falls between instants (a coarse tick, a late or missed
+    observation, a clock a little off) decides at the first observation after the instant."""
+    period = round_time(params)
+    slack = params.tick / 2  # a clock a little ahead or behind reads the instant's own tick
+    instant = math.floor((t + slack) / period)
+    if instant <= decided or t - instant * period > LATE_TICKS * params.tick + slack:
+        return None
+    return instant
 
 
 def min_spacing(params: ControllerParams) -> float:
