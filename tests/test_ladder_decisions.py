@@ -10,6 +10,7 @@ import pytest
 from msgspec.structs import replace
 
 from agents.controllers import ladder
+from agents.controllers import ladder_motion as motion
 from agents.controllers import ladder_plan as plan
 from agents.controllers import ladder_sight as sight
 from agents.params import ControllerParams
@@ -105,7 +106,7 @@ def _drive(memory: ladder.Memory, y: float, linear_scale: float, turn_scale: flo
     true_x = x
     for tick in range(100):
         obs = Observation(robot=3, tick=tick, t=tick * dt, y=y, heading=ladder.wrap(heading))
-        arc = ladder.swap_command(obs, replace(memory, x=x, phase_ticks=tick), PIONEER)
+        arc = motion.swap_command(obs, replace(memory, x=x, phase_ticks=tick), PIONEER)
         if arc is None:
             return true_x, y, tick
         linear, angular = arc

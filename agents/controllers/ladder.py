@@ -42,17 +42,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from msgspec import Struct
 from msgspec.structs import replace
 
+from agents.controllers import ladder_motion as motion
 from agents.controllers import ladder_plan as plan
 from agents.controllers import ladder_sight as sight
 from agents.controllers.kinematics import odometry_dx, wrap
+from agents.controllers.ladder_memory import LEVEL, LINE, REST, SETTLE, SWAP, Memory
 from agents.controllers.ladder_plan import EVEN, LIFT, MAX_SPACING, SEEN_RISE, TURNED, UP
 from agents.params import ControllerParams
 from agents.wire import Command, Observation, Status
 
-PURSUE_UNTIL = 0.3  # rad of the half turn left below which the swap runs at planned speed (pursuit is ill-posed)
 WAVE_SLACK = 0.25  # hops: a neighbour's sign is seen one or two ticks (half a hop or a hop) after its slot, and a
 # clock that reads a little off still puts it in the right one
 RELOCATE_GAIN = 0.5  # of the way toward where a neighbour's gap puts the robot (both sides of a gap correct)
@@ -60,55 +60,6 @@ RELOCATE_WITHIN = 0.3  # m: a neighbour's gap that puts the robot further off th
 ABORT_MOVE = 0.12  # m a partner must have moved in a swap's first quarter (`ladder_plan.check_ticks`): one swapping
 # moves 0.23 m or more, one at rest reads as moved by the finder's noise, 5 cm at most at 1 m
 LINE_BAND = 0.3  # m: at the start, a laser hit this close in y to the robot is on the line
-AT_REST = 0.01  # m of height error, and rad of heading error, that count as arrived
-STEER_OVER = 0.1  # m: a move along the axis this long also steers out an x error (a shorter one turning would
-# still be turning when it arrives)
-
-LINE, SETTLE, REST, SWAP, LEVEL = ("line", "settle", "rest", "swap", "level")
-
-
-class Memory(Struct, frozen=True):
-    """What a robot keeps between observations: x (odometry, from the start), its slot's `index` and the team's
-    size `n` once the waves have passed."""
-
-    robot: int
-    t: float | None = None
-    dt: float = 0.0
-    heading: float = UP
-    linear: float = 0.0
-    x: float = 0.0
-    line_y: float = 0.0
-    spacing: float = 0.0
-    left_face: float | None = None  # where the left and right neighbours' near faces were at the start (m)
-    right_face: float | None = None
-    index: int | None = None
-    from_right: int | None = None
-    n: int | None = None
-    phase: str = LINE
-    phase_ticks: int = 0
-    slot: float = 0.0  # the x of the slot it owns or is moving to
-    target_y: float = 0.0
-    side: int = 0  # the direction of the swap under way: +1 right, -1 left
-    turn: int = -1  # its half circle's: -1 clockwise (the right-mover over the top), +1 counter-clockwise
-    facing: int = 1  # +1 up, -1 down: each swap turns a robot half round
-    decided: int = -1  # the last swap instant the robot has decided at
-    left_id: int | None = None  # the robots seen resting in the columns to the left and right since the last
-    right_id: int | None = None  # instant (by their fiducials)
-    doubts: int = 0  # swap instants passed over because the partner was not seen
-    partner: int | None = None  # the swap's partner, where its fiducial was seen CHECK_TICKS[0] into the swap,
-    partner_at: tuple[float, float] | None = None  # and whether it has since been seen swapping too
-    partner_moved: bool = False
-    aborts: int = 0  # swaps turned back because the partner was not swapping
-    wheels: tuple[float, float] | None = None  # the wheel odometry's last (x, y), on a base that reports it
-    y_bias: float = 0.0  # how far the observed y and heading are off the line the neighbours rest on, as the
-    heading_bias: float = 0.0  # fiducials of the resting robots either side show it (`_levelled`)
-    problem: str = ""
-
-    @property
-    def state(self) -> str:
-        """The phase, or the kind of problem that stopped the robot (the part of its text before any colon, which
-        fits the wire's label)."""
-        return self.problem.partition(":")[0] if self.problem else self.phase
 
 
 def initial_memory(robot: int, seed: int) -> Memory:
@@ -297,33 +248,6 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     return memory
 
 
-def swap_command(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[float, float] | None:
-    """(linear, angular) of the swap's half circle, or None once the measured heading has turned by pi. The
-    turn runs at the rate that ends it in whole ticks (its last tick cut to what is left); the speed is steered
-    by pure pursuit onto the circle through the robot, tangent to its motion, that ends on the new slot at the
-    rung's height, so that a drive a little faster or slower, or a start a little off, still ends there."""
-    ticks = plan.arc_ticks(memory.spacing, params)
-    rate = math.pi / (ticks * params.tick)
-    direction = memory.turn
-    end = -memory.facing * UP
-    left = (direction * (end - obs.heading)) % (2 * math.pi)  # angle still to turn, in [0, 2 pi)
-    if left > 1.5 * math.pi:  # turned past the end
-        left = 0.0
-    dt = params.tick  # a command acts for one tick, however long ago the last observation was
-    if left <= rate * dt / 2 or memory.phase_ticks >= 2 * ticks:
-        return None
-    turn = min(rate, left / dt)
-    sign = -direction * memory.side * memory.facing  # forward (+1) or backing (-1): whichever starts it up or down
-    speed = memory.spacing / 2 * turn
-    if left > PURSUE_UNTIL:
-        ux, uy = sign * math.cos(obs.heading), sign * math.sin(obs.heading)
-        dx, dy = memory.slot - memory.x, memory.target_y - obs.y
-        curvature = 2 * (ux * dy - uy * dx) / max(dx * dx + dy * dy, 1e-9)  # left of the motion is +
-        if direction * curvature > 1e-6:  # a circle turning the robot's way reaches the end
-            speed = min(turn / abs(curvature), params.max_speed)
-    return sign * speed, direction * turn
-
-
 def _checked(obs: Observation, memory: Memory, params: ControllerParams) -> Memory:
     """In a swap's first ticks: is the partner swapping too? Its fiducial has then moved ABORT_MOVE between the
     first two of `ladder_plan.check_ticks` (or the first tick it is seen after, until the third). One that has
@@ -353,7 +277,7 @@ def _move(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[C
     ):
         memory = _checked(obs, memory, params)
     if memory.phase == SWAP:
-        arc = swap_command(obs, memory, params)
+        arc = motion.swap_command(obs, memory, params)
         if arc is not None:
             return Command(memory.robot, obs.tick, arc[0], 0.0, arc[1]), memory
         memory = replace(memory, phase=LEVEL, phase_ticks=0, facing=-memory.facing)
@@ -364,7 +288,7 @@ def _move(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[C
         memory = replace(memory, target_y=memory.line_y + (LIFT if lifted else 0.0))
         if memory.n is not None and obs.t >= plan.settle_start(memory.index or 0, memory.n, params) - slack:
             memory = replace(memory, phase=SETTLE, target_y=memory.line_y + LIFT)
-    command, arrived = _hold(obs, memory, params)
+    command, arrived = motion.hold(obs, memory, params)
     if memory.phase == LINE and memory.from_right is not None:
         since = obs.t - memory.from_right * hop + params.tick / 2
         if 0.0 <= since < hop:  # the second wave's sign: a turn on the spot at full rate, undone as fast
@@ -374,21 +298,3 @@ def _move(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[C
     if arrived and memory.phase in (SETTLE, LEVEL):
         memory = replace(memory, phase=REST, phase_ticks=0)
     return command, memory
-
-
-def _hold(obs: Observation, memory: Memory, params: ControllerParams) -> tuple[Command, bool]:
-    """Drive to (slot, target_y) along the robot's vertical axis, facing up or down (`memory.facing`): deadbeat
-    on the height (the drive is exact while nothing is touched), the axis tilted a little to take out an x
-    error, then turning square."""
-    ey = memory.target_y - obs.y
-    ex = memory.slot - memory.x
-    dt = params.tick  # a command acts for one tick: after a lost observation, a deadbeat step is still one tick's
-    square = memory.facing * UP
-    linear = max(-params.max_speed, min(params.max_speed, memory.facing * ey / dt))
-    tilt = max(-0.3, min(0.3, ex / max(abs(ey), 0.25))) * (1.0 if ey >= 0 else -1.0)
-    facing = square - tilt if abs(ey) > STEER_OVER else square
-    angular = max(-params.max_turn_rate, min(params.max_turn_rate, -wrap(obs.heading - facing) / dt))
-    arrived = abs(ey) < AT_REST and abs(wrap(obs.heading - square)) < AT_REST
-    if arrived:
-        linear, angular = 0.0, 0.0
-    return Command(memory.robot, obs.tick, linear, 0.0, angular), arrived
