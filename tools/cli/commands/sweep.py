@@ -17,11 +17,10 @@ import argparse
 import json
 import os
 import sys
-import time
-from typing import Any, TextIO
 
 from tools.cli.errors import BadInput, Failed
 from tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
+from tools.cli.progress import Bar
 from tools.experiments import sweep, sweep_report
 from world import scenario as scenarios
 
@@ -72,40 +71,6 @@ def spec_from_args(args: argparse.Namespace) -> sweep.Spec:
         max_time=args.max_time,
         settings=tuple(settings),
     )
-
-
-class Bar:
-    """A progress bar on stderr: redrawn in place on a terminal, else a line at every tenth of the runs."""
-
-    def __init__(self, total: int, stream: TextIO | None = None) -> None:
-        self.stream = stream or sys.stderr  # looked up now, not at import: a test or a caller may have replaced it
-        self.total, self.failed = total, 0
-        self.tty = self.stream.isatty()
-        self.start = time.monotonic()
-        self._shown = 0
-
-    def __call__(self, done: int, result: dict[str, Any]) -> None:
-        summary = result["summary"]
-        self.failed += not (summary["sorted"] and summary["converged"])
-        if self.tty or done * 10 // self.total != self._shown * 10 // self.total or done == self.total:
-            self.show(done)
-
-    def show(self, done: int) -> None:
-        self._shown = done
-        elapsed = time.monotonic() - self.start
-        eta = f"eta {elapsed / done * (self.total - done):.0f} s" if done else "eta -"
-        filled = 30 * done // self.total
-        line = (
-            f"[{'#' * filled}{'.' * (30 - filled)}] {done}/{self.total} runs, {self.failed} not sorted and converged, "
-            f"{elapsed:.0f} s, {eta}"
-        )
-        self.stream.write("\r" + line + "\x1b[K" if self.tty else line + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
 
 
 def _writable(*paths: str | None, force: bool, inputs: tuple[str, ...] = ()) -> None:
