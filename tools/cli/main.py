@@ -34,6 +34,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "tools.cli.commands.sweep",
         "run a scenario over many seeds and settings, in worker processes or on Dask",
     ),
+    "sensitivity": (
+        "tools.cli.commands.sensitivity",
+        "each controller's success and time against each field error's magnitude, in worker processes",
+    ),
     "router": ("tools.cli.commands.router", "run the zenoh router every fallin process connects to"),
     "world": ("tools.cli.commands.world", "run the world of a distributed run (robots join over zenoh)"),
     "robot": ("tools.cli.commands.robot", "run one robot of a distributed run"),
