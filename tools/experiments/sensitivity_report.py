@@ -108,7 +108,8 @@ def plot(document: Mapping[str, Any], out: str) -> None:
     study = document["sensitivity"]
     stats = cell_stats(document)
     groups = list(study["groups"])
-    figure, axes = plt.subplots(2, len(groups), figsize=(3.2 * len(groups), 6.2), squeeze=False, sharey="row")
+    size = (3.2 * len(groups), 6.2)
+    figure, axes = plt.subplots(2, len(groups), figsize=size, squeeze=False, sharex="col", sharey="row")
     for column, group in enumerate(groups):
         top, bottom = axes[0][column], axes[1][column]
         for controller, marker in zip(study["controllers"], itertools.cycle("os^Dv"), strict=False):
@@ -127,11 +128,13 @@ def plot(document: Mapping[str, Any], out: str) -> None:
                 axis.set_xticks([0.0, 1.0], ["odom", "gps"])
                 axis.set_xlim(-0.4, 1.4)
             else:
-                axis.set_xlabel("x field value")
+                axis.set_xticks(study["multipliers"], [multiple(m) for m in study["multipliers"]])
+        bottom.set_xlabel("x field value" if group != GPS else "localization")
         if column == 0:
             top.set_ylabel("success (%)")
             bottom.set_ylabel("median time / bound")
             top.legend(fontsize=8)
+    axes[1][0].set_ylim(bottom=0)  # the row shares its y axis: set once all its lines are drawn
     figure.tight_layout()
     figure.savefig(out, dpi=110)
     plt.close(figure)
