@@ -4,6 +4,7 @@ in-process run at all, a tiny real study through the CLI (table, plot, results f
 from __future__ import annotations
 
 import json
+import re
 import shlex
 from pathlib import Path
 
@@ -72,14 +73,19 @@ def test_a_tiny_study_gives_its_table_plot_and_runs(tmp_path: Path) -> None:
     assert "left out: delivery, because it acts only on the realtime clock" in done.stdout
     assert "- drive: `speed_scale` 0.01, `turn_scale` 0.02, `speed_slip` 0.01, `turn_slip` 0.02" in done.stdout
     table = [line for line in done.stdout.splitlines() if line.startswith("| ")]
-    assert table[0] == "| group | multiplier | exchange success | exchange t med |"
+    assert table[0] == "| group | multiplier | exchange success | exchange t med | exchange runs ended |"
     rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in table[2:]]
     labels = [(group, multiplier) for group, multiplier, *_ in rows]
     assert labels == [
         ("field", "x1 (every group)"), ("drive", "x0"), ("drive", "x2"), ("clocks", "x0"), ("clocks", "x2"),
         ("gps", "gps, not odom"),
     ]  # fmt: skip
-    assert all(row[2].endswith("/2") for row in rows)
+    for _, _, success, _, ended in rows:  # each run counted once: a success, unsorted, or sorted and moving
+        medians, _, failures = ended.partition("; ")
+        assert re.fullmatch(r"[\d.]+ contacts, \d+\.\d{3} m", medians), ended
+        failed = {what: int(count) for count, what in (part.split(" ") for part in failures.split(", ") if part)}
+        assert set(failed) <= {"unsorted", "moving"}
+        assert success == f"{2 - sum(failed.values())}/2"
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
 
     document = sweep_report.load(str(out))  # a sweep results file: `fallin sweep --compare` reads it too

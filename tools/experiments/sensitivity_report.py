@@ -18,14 +18,18 @@ from tools.experiments.sweep_report import Stats
 Key = tuple[str, str, float | None]  # (controller, group, multiplier)
 
 
-def cell_stats(document: Mapping[str, Any]) -> dict[Key, Stats]:
-    """Every cell's statistics, by (controller, group, multiplier); the x1 cells are their baseline's."""
+def cell_conditions(document: Mapping[str, Any]) -> dict[Key, Mapping[str, Any]]:
+    """Every cell's condition (with its runs), by (controller, group, multiplier); x1 cells share the baseline."""
     found = {}
     for condition in document["conditions"]:
-        stats = Stats.of_condition(condition)
         for group, multiplier in condition["cells"]:
-            found[(condition["controller"], group, multiplier)] = stats
+            found[(condition["controller"], group, multiplier)] = condition
     return found
+
+
+def cell_stats(document: Mapping[str, Any]) -> dict[Key, Stats]:
+    """Every cell's statistics, by (controller, group, multiplier)."""
+    return {key: Stats.of_condition(condition) for key, condition in cell_conditions(document).items()}
 
 
 def _success(stats: Stats) -> str:
@@ -39,10 +43,21 @@ def _time(stats: Stats) -> str:
     return f"{stats.time_median:.1f} s" + ("" if ratio is None else f" ({ratio:.1f}x)")
 
 
+def _how(condition: Mapping[str, Any], stats: Stats) -> str:
+    """How the runs ended, to say why a cell fails: median contacts and final-set error over all runs, then how
+    many failed unsorted and how many sorted but still moving."""
+    summaries = [run["summary"] for run in condition["runs"]]
+    unsorted = sum(not s["sorted"] for s in summaries)
+    moving = sum(s["sorted"] and not s["converged"] for s in summaries)
+    text = f"{stats.collisions_median:g} contacts, {stats.set_error_median:.3f} m"
+    failures = [f"{count} {what}" for count, what in ((unsorted, "unsorted"), (moving, "moving")) if count]
+    return text + ("; " + ", ".join(failures) if failures else "")
+
+
 def rows(document: Mapping[str, Any]) -> list[list[str]]:
     """The table's rows: the baseline, each group at each multiplier, then the gps row."""
     study = document["sensitivity"]
-    stats = cell_stats(document)
+    conditions = cell_conditions(document)
     keys: list[tuple[str, str, float | None]] = [(BASELINE, "x1 (every group)", 1.0)]
     for group in study["groups"]:
         if group == GPS:
@@ -52,8 +67,12 @@ def rows(document: Mapping[str, Any]) -> list[list[str]]:
         keys.append((GPS, "gps, not odom", None))
     found = []
     for group, label, multiplier in keys:
-        cells = [stats[(controller, group, multiplier)] for controller in study["controllers"]]
-        found.append([group, label, *(text for s in cells for text in (_success(s), _time(s)))])
+        row = [group, label]
+        for controller in study["controllers"]:
+            condition = conditions[(controller, group, multiplier)]
+            stats = Stats.of_condition(condition)
+            row += [_success(stats), _time(stats), _how(condition, stats)]
+        found.append(row)
     return found
 
 
@@ -86,12 +105,14 @@ def markdown(document: Mapping[str, Any]) -> str:
     lines += [
         "",
         "A run succeeds when it ends sorted and converged; the time is the median convergence time of the",
-        "successful runs, and in brackets that median over the median physical bound.",
+        "successful runs, and in brackets that median over the median physical bound. How the runs ended: the",
+        "median contacts and final-set error over all runs, then the failures that ended unsorted, and those that",
+        "ended sorted but still moving.",
         "",
     ]
     headers = ["group", "multiplier"]
     for controller in study["controllers"]:
-        headers += [f"{controller} success", f"{controller} t med"]
+        headers += [f"{controller} success", f"{controller} t med", f"{controller} runs ended"]
     lines += [_line(headers), _line(["---"] * 2 + ["---:"] * (len(headers) - 2))]
     lines += [_line(row) for row in rows(document)]
     return "\n".join(lines) + "\n"
