@@ -41,6 +41,13 @@ def test_a_plan_scales_one_group_at_a_time_and_shares_the_baseline() -> None:
     assert by_condition[cells[("field", 1.0)]] == field
 
 
+def test_the_default_study_is_the_66_conditions_docs_field_md_counts() -> None:
+    study = sensitivity.plan(seeds=1)
+    assert study.groups == ("drive", "odometry", "laser", "fiducials", "clocks", "gps")
+    assert len(study.conditions()) == 3 * (1 + 5 * 4 + 1) == 66
+    assert "66 conditions" in (Path(__file__).parent.parent / "docs" / "field.md").read_text(encoding="utf-8")
+
+
 def _observed(group: str, multiplier: float) -> list:
     """Every observation of a 1 s in-process field run with `group` scaled, and the final poses."""
     keys = sensitivity.GROUPS[group].keys
