@@ -205,18 +205,6 @@ def _check_group(name: str, errors: dict[str, Any], multipliers: Iterable[float]
             raise SweepError(f"--multipliers {multiple(multiplier)} takes group {name} out of range: {error}") from None
 
 
-def check_runs(study: Study) -> list[Job]:
-    """Every job of the study, each condition's scenario built once first, so that a bad controller or setting is
-    one error before any worker starts."""
-    try:
-        data = scenarios.read(study.scenario)
-        for condition in study.conditions():
-            Job(study, condition, study.seed_base, data).scenario()
-    except scenarios.ScenarioError as error:
-        raise SweepError(str(error)) from None
-    return study.jobs()
-
-
 def document(study: Study, jobs: Sequence[Job], results: Sequence[dict[str, Any]], argv: list[str]) -> dict:
     """A sweep results document (`fallin sweep --compare` reads it) with, per condition, the cells it stands for,
     and the study's own description under "sensitivity"."""

@@ -88,7 +88,8 @@ def study_from_args(args: argparse.Namespace) -> sensitivity.Study:
 def run(args: argparse.Namespace) -> int:
     study = study_from_args(args)
     check_outputs(args.out, args.plot, args.table, force=args.force)
-    jobs = sensitivity.check_runs(study)
+    sweep.check(study)  # every condition's scenario built once: a bad controller is one line before any run
+    jobs = study.jobs()
     bar = Bar(len(jobs))
     if bar.tty:
         bar.show(0)
