@@ -81,7 +81,7 @@ class Cell:
 
 @dataclass(frozen=True)
 class Study(Spec):
-    """A sweep of cells; `field` holds the field value of every setting the groups scale (read by `plan`)."""
+    """A sweep of cells; `field` holds the field value of every setting its groups scale (the scenario's, by `plan`)."""
 
     profile: str | None = "field"
     controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
