@@ -140,3 +140,15 @@ def test_bad_input_is_one_line_and_exit_2_before_any_run(
     captured = capsys.readouterr()
     assert captured.err.startswith(f"fallin sensitivity: {message}") and captured.err.count("\n") == 1
     assert captured.out == "" and not out.exists()
+
+
+def test_outputs_are_checked_before_any_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    existing = tmp_path / "s.md"
+    existing.write_text("kept")
+    tiny = ["sensitivity", "--seeds", "1", "--jobs", "1", "--groups", "clocks", "--multipliers", "0"]
+    assert main([*tiny, "--table", str(existing)]) == 2
+    assert capsys.readouterr().err == f"fallin sensitivity: {existing} exists (pass --force to overwrite it)\n"
+    out = tmp_path / "s.json"
+    assert main([*tiny, "--out", str(out), "--table", str(out)]) == 2
+    assert "named twice as an output" in capsys.readouterr().err
+    assert existing.read_text() == "kept" and not out.exists()

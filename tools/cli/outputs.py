@@ -1,7 +1,7 @@
 """The one policy for every file a command writes (sim/run --record, record, analyze --plot, sweep --out/--plot,
-world/run --stats, acl --out, schemas --out): checked before anything starts, an existing file is refused unless
---force, a file is never written onto one of the command's inputs, and a file that a failed write leaves behind
-is removed rather than left half-written."""
+sensitivity --out/--plot/--table, world/run --stats, acl --out, schemas --out): checked before anything starts,
+an existing file is refused unless --force, a file is never written onto one of the command's inputs, and a file
+that a failed write leaves behind is removed rather than left half-written."""
 
 from __future__ import annotations
 
