@@ -48,6 +48,16 @@ def test_the_default_study_is_the_66_conditions_docs_field_md_counts() -> None:
     assert "66 conditions" in (Path(__file__).parent.parent / "docs" / "field.md").read_text(encoding="utf-8")
 
 
+def test_the_help_and_docs_name_each_group_with_its_settings() -> None:
+    from tools.cli.commands import sensitivity as command
+
+    page = (Path(__file__).parent.parent / "docs" / "field.md").read_text(encoding="utf-8")
+    for name, group in sensitivity.GROUPS.items():
+        assert f"{name} ({', '.join(group.keys)})" in " ".join((command.__doc__ or "").lower().split())
+        if not group.left_out:
+            assert f"| `{name}` | {', '.join(f'`{key}`' for key in group.keys)} |" in page
+
+
 def _observed(group: str, multiplier: float) -> list:
     """Every observation of a 1 s in-process field run with `group` scaled, and the final poses."""
     keys = sensitivity.GROUPS[group].keys
