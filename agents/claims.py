@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agents.wire import check_robot_id, check_run
+from fallin.agents.wire import check_robot_id, check_run
 
 BAD_REQUEST = "bad_request"
 UNKNOWN_ROBOT = "unknown_robot"

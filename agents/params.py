@@ -6,8 +6,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from agents import settings
-from agents.settings import setting
+from fallin.agents import settings
+from fallin.agents.settings import setting
 
 
 @dataclass(frozen=True)
@@ -18,7 +18,7 @@ class ControllerParams:
     a bad value raises ValueError naming every bad field.
     """
 
-    # Which controller runs on the robots: a name of agents.controllers.registry.CONTROLLERS ("paper": Section 4.2).
+    # Which controller runs on the robots: a name of fallin.agents.controllers.registry.CONTROLLERS ("paper": Section 4.2).
     name: str = setting("paper")
     # Where the line is and how y' is formed: y' = y - y0 + epsilon.
     y0: float = setting(0.0)
@@ -69,9 +69,9 @@ class ControllerParams:
     # K-th order Adams-Bashforth combination of its own last K desired velocities (ab2: 1.5 v_k - 0.5 v_(k-1)):
     # still local, and it keeps the ideal profile's final positions on the initial set (docs/model.md).
     integration: str = setting("euler", choices=("euler", "ab2", "ab3", "ab4"))
-    # The flow runs at gain min(1, flow_gain_min + flow_gain_rate t) (agents.controllers.multistep.flow_gain): a gain
+    # The flow runs at gain min(1, flow_gain_min + flow_gain_rate t) (fallin.agents.controllers.multistep.flow_gain): a gain
     # common to all robots only retimes the flow. The ideal profile ramps it (rate 0.005/s) from a start that the
-    # scenario sets from its start positions where flow_gain_min is not given (world.scenario._with_flow_gain).
+    # scenario sets from its start positions where flow_gain_min is not given (fallin.world.scenario._with_flow_gain).
     flow_gain_min: float = setting(1.0, low=0, high=1, open_low=True)
     flow_gain_rate: float = setting(0.0, low=0)
     # The fiducial finder's specified noise (uniform, +-), which the robot knows from its data sheet; the
@@ -97,7 +97,7 @@ class ControllerParams:
         declared range (agents/settings.py), then the bounds between fields."""
         problems = settings.problems("controller", self)
         if self.name == "":
-            # Which names exist is the registry's to say (agents.controllers.registry.get), not the parameters'.
+            # Which names exist is the registry's to say (fallin.agents.controllers.registry.get), not the parameters'.
             problems.append(f"controller.name must be a controller's name, got {self.name!r}")
         if problems:
             return problems

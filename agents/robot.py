@@ -5,7 +5,7 @@ the id, the run's seed and the controller parameters), then, in this order so th
 that cannot hear it yet: subscribes to its observations and to the run's events, watches the world's liveliness
 token, and declares its own token. It prints `robot <id> ready ...` on stderr once live.
 
-Each observation runs the `step` of the controller the parameters name (`agents.controllers.registry`) exactly once, in
+Each observation runs the `step` of the controller the parameters name (`fallin.agents.controllers.registry`) exactly once, in
 arrival order, starting from its `initial_memory(id, seed)`; the command goes to the world and `status(...)` to
 the robot's status key. That happens on zenoh's own receiving thread (a callback with `indirect=False`): handing
 the observation to a Python thread and on to the main thread added two thread wake-ups to every round trip. The
@@ -32,9 +32,9 @@ from typing import TextIO
 
 import zenoh
 
-from agents.claims import parse_refusal
-from agents.controllers import registry as controllers
-from agents.wire import ClaimReply, ClaimRequest, Event, Keys, Observation, WireError, decode, encode
+from fallin.agents.claims import parse_refusal
+from fallin.agents.controllers import registry as controllers
+from fallin.agents.wire import ClaimReply, ClaimRequest, Event, Keys, Observation, WireError, decode, encode
 
 WORLD_GRACE = 6.0
 """Seconds without the world's liveliness token, while this robot's session is linked, before it gives up. Longer
@@ -50,7 +50,7 @@ LOG_INTERVAL = 1.0
 
 
 class ClaimError(RuntimeError):
-    """The claim failed: the world refused it (`reason`, one of `agents.claims.REFUSALS`, or None for a refusal
+    """The claim failed: the world refused it (`reason`, one of `fallin.agents.claims.REFUSALS`, or None for a refusal
     without one), or no world answered in time (`reason` None). The message says which."""
 
     def __init__(self, message: str, reason: str | None = None) -> None:

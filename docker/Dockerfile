@@ -33,7 +33,7 @@ COPY fallin ./fallin
 # Then compile the world's numba kernels into their on-disk cache beside the installed modules (from /, so that
 # it is the installed package that is imported; readable by every user), so that no container pays the first
 # run's compile (seconds) before its first tick.
-RUN PIP_CONSTRAINT=/etc/fallin-constraints.txt pip install . && cd / && rm -rf /src && python -m world.kernels
+RUN PIP_CONSTRAINT=/etc/fallin-constraints.txt pip install . && cd / && rm -rf /src && python -m fallin.world.kernels
 
 # A user without privileges runs every role. /data is where the recorder writes (compose mounts a volume there; a
 # fresh named volume takes this directory's owner), /etc/fallin where zenoh configs are mounted read-only.

@@ -17,18 +17,18 @@ from fallin._names import check_internal_packages
 
 check_internal_packages()
 
-from agents.controllers.contract import Check, Controller  # noqa: E402 - after the check, by design
-from agents.params import ControllerParams  # noqa: E402
-from agents.wire import Command, Fiducial, LaserScan, Observation, Odometry, Status  # noqa: E402
+from fallin.agents.controllers.contract import Check, Controller  # noqa: E402 - after the check, by design
+from fallin.agents.params import ControllerParams  # noqa: E402
+from fallin.agents.wire import Command, Fiducial, LaserScan, Observation, Odometry, Status  # noqa: E402
 
 # Imported on first use (PEP 562), so that a controller's `from fallin import Command, ...` costs a robot process
 # no more than the controller types, not the world, the sweeps and the recordings behind the functions.
 _API = ("Recording", "check_controller", "controller", "load_scenario", "read_recording", "run_sim", "sweep")
 _LAZY = {
     **dict.fromkeys((*_API, "sweep_table"), "fallin.api"),
-    "RunSummary": "world.monitor",
-    "Scenario": "world.scenario",
-    "ScenarioError": "world.scenario",
+    "RunSummary": "fallin.world.monitor",
+    "Scenario": "fallin.world.scenario",
+    "ScenarioError": "fallin.world.scenario",
 }
 
 

@@ -12,14 +12,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.controllers import plugins, registry
-from agents.controllers.contract import Check, Controller, checks, controller_of, owners
-from agents.wire import WorldState
-from tools.experiments import analysis, inprocess, sweep_report
-from tools.experiments import sweep as sweeps
-from world import scenario as scenarios
-from world.log import Stream
-from world.monitor import RunSummary
+from fallin.agents.controllers import plugins, registry
+from fallin.agents.controllers.contract import Check, Controller, checks, controller_of, owners
+from fallin.agents.wire import WorldState
+from fallin.tools.experiments import analysis, inprocess, sweep_report
+from fallin.tools.experiments import sweep as sweeps
+from fallin.world import scenario as scenarios
+from fallin.world.log import Stream
+from fallin.world.monitor import RunSummary
 
 
 def load_scenario(
@@ -55,7 +55,7 @@ def run_sim(
         raise TypeError(f"run_sim: overrides {sorted(overrides)} apply to a scenario name, not a loaded Scenario")
     if record is None:
         return inprocess.simulate(scenario, log=log)
-    from tools.mcap.sim import SimRecording
+    from fallin.tools.mcap.sim import SimRecording
 
     recording = SimRecording(os.fspath(record), run, scenario, overwrite=True)
     summary = None

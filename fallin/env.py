@@ -3,7 +3,7 @@
     from fallin.env import parallel_env
     env = parallel_env("paper-a", profile="ideal", max_time=5.0)
 
-Spaces, reward and termination are documented in `tools.experiments.pettingzoo_env`; `env.layout.controller(policy)`
+Spaces, reward and termination are documented in `fallin.tools.experiments.pettingzoo_env`; `env.layout.controller(policy)`
 is a policy written against the environment as a fallin controller.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 try:
-    from tools.experiments.pettingzoo_env import FallinParallelEnv, Layout, layout_of
+    from fallin.tools.experiments.pettingzoo_env import FallinParallelEnv, Layout, layout_of
 except ImportError as error:  # pettingzoo or gymnasium missing
     raise ImportError(f"fallin.env needs the [rl] extra (pip install 'fallin[rl]'): {error}") from None
 

@@ -12,7 +12,7 @@ settings.load_profile("fallin")
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Compile the world's numba kernels (or load their on-disk cache) once, before any test's time budget runs:
     in a fresh checkout the first compile takes seconds."""
-    from world import kernels
+    from fallin.world import kernels
 
     kernels.warm()
 

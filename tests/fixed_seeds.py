@@ -8,9 +8,9 @@ from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-from tools.experiments import sweep
-from tools.experiments.inprocess import simulate
-from world import scenario as sc
+from fallin.tools.experiments import sweep
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as sc
 
 
 def lifelike_reports(controller: str, n: int, seeds: Iterable[int], fiducial_range: float) -> list[dict[str, Any]]:

@@ -2,7 +2,7 @@
 
     with Lan() as lan:
         router = lan.add_host("router")          # namespace + veth pair + address 10.231.X.N/24 on the bridge
-        proc = NsProcess(router, ["-m", "tools.cli", "router", "--listen", "tcp/0.0.0.0:7447"], env)
+        proc = NsProcess(router, ["-m", "fallin.tools.cli", "router", "--listen", "tcp/0.0.0.0:7447"], env)
         proc.expect("stdout", "ready")
         lan.cut(robot_host); ...; lan.restore(robot_host)
     # every namespace, veth and the bridge are gone here, even after a failure
@@ -48,7 +48,7 @@ if str(Path(__file__).resolve().parent) not in sys.path:
 
 from zenoh_helpers import stop  # noqa: E402
 
-from tools.processes import supervisor as procs  # noqa: E402
+from fallin.tools.processes import supervisor as procs  # noqa: E402
 
 NETNS_PREFIX = "fallin-test-"
 LINK_PREFIX = "fl"
@@ -311,10 +311,10 @@ def _probe(argv: list[str]) -> int:
     import argparse
 
     sys.path.insert(0, str(REPO_ROOT))
-    from agents.wire import Event, Keys, WorldState, decode
-    from tools.zenoh.config import add_zenoh_arguments
-    from tools.zenoh.session import open_session
-    from tools.zenoh.signals import stop_on_signals
+    from fallin.agents.wire import Event, Keys, WorldState, decode
+    from fallin.tools.zenoh.config import add_zenoh_arguments
+    from fallin.tools.zenoh.session import open_session
+    from fallin.tools.zenoh.signals import stop_on_signals
 
     parser = argparse.ArgumentParser(prog="netns.py probe")
     parser.add_argument("role", choices=("probe",))

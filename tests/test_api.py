@@ -11,7 +11,7 @@ import pytest
 from test_docs import readme, section
 from test_plugins import make_venv
 
-from tools.processes.supervisor import child_environment
+from fallin.tools.processes.supervisor import child_environment
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,8 @@ from pathlib import Path
 
 from zenoh_helpers import fallin_child
 
-from tools.bench import suite
-from tools.processes.supervisor import Child
+from fallin.tools.bench import suite
+from fallin.tools.processes.supervisor import Child
 
 QUICK_BUDGET = 85.0  # s: `--quick` promises under a minute on 2 idle cores; CI's are shared
 
@@ -93,7 +93,7 @@ def test_unknown_section_is_bad_input() -> None:
 
 
 def test_a_missing_benchmark_is_a_row_with_its_reason() -> None:
-    rows = [suite.unavailable("sensors", "sensor phase", "tools.bench.sensors is not in this tree")]
+    rows = [suite.unavailable("sensors", "sensor phase", "fallin.tools.bench.sensors is not in this tree")]
     rows.append(suite.figure("codec", "obs encode", 10.0, "µs", 20.0, "stdlib json"))
     assert rows[1]["ratio"] == 0.5
     lines = suite.format_table(rows).splitlines()
@@ -102,13 +102,13 @@ def test_a_missing_benchmark_is_a_row_with_its_reason() -> None:
 
 
 def test_each_benchmark_entry_point_reports_a_bad_zenoh_config_as_bad_input(tmp_path: Path) -> None:
-    """The zenoh processes of the benchmarks go through tools.cli.errors.reported, as the commands do: one line naming
+    """The zenoh processes of the benchmarks go through fallin.tools.cli.errors.reported, as the commands do: one line naming
     the file, exit status 2, no traceback."""
     missing = str(tmp_path / "missing.json5")
     for module, argv, prog in (
-        ("tools.bench.probes", ["subscriber"], "probes"),
-        ("tools.bench.record", ["publish"], "bench record"),
-        ("tools.bench.pingpong", ["--role", "pong"], "bench"),
+        ("fallin.tools.bench.probes", ["subscriber"], "probes"),
+        ("fallin.tools.bench.record", ["publish"], "bench record"),
+        ("fallin.tools.bench.pingpong", ["--role", "pong"], "bench"),
     ):
         proc = Child(["-m", module, *argv, "--zenoh-config", missing], stderr="pipe")
         assert proc.finish(30) == 2, (module, proc.err)

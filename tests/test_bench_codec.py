@@ -1,11 +1,11 @@
-"""tools.bench.codec: the table of a small real run, --old with another codec module, bad arguments."""
+"""fallin.tools.bench.codec: the table of a small real run, --old with another codec module, bad arguments."""
 
 from __future__ import annotations
 
 import json
 
-from agents import wire
-from tools.bench import codec
+from fallin.agents import wire
+from fallin.tools.bench import codec
 
 
 def test_rows_for_both_messages_and_operations(capsys) -> None:
@@ -29,7 +29,7 @@ def test_the_messages_come_from_a_lifelike_world() -> None:
 
 def test_old_codec_is_timed_beside(tmp_path, capsys) -> None:
     other = tmp_path / "other_wire.py"
-    other.write_text("from agents.wire import decode, encode\n")
+    other.write_text("from fallin.agents.wire import decode, encode\n")
     assert codec.main(["--robots", "3", "--ticks", "1", "--samples", "2", "--old", str(other)]) == 0
     table = capsys.readouterr().out.splitlines()
     assert "old µs" in table[0] and "old/wire" in table[0]

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from tools.bench import ideal_set
+from fallin.tools.bench import ideal_set
 
 
 def test_a_wide_team_ends_nearer_its_set_at_the_ramped_gain_and_a_narrow_one_is_untouched(capsys) -> None:

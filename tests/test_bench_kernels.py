@@ -1,4 +1,4 @@
-"""tools.bench.kernels (each kernel beside its numpy oracle) and tools.bench.publish (the world server's put path
+"""fallin.tools.bench.kernels (each kernel beside its numpy oracle) and fallin.tools.bench.publish (the world server's put path
 through a real router to a subscriber in another process): small real runs, their tables, bad arguments."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from tools.bench import kernels, publish
+from fallin.tools.bench import kernels, publish
 
 
 def test_every_kernel_is_timed_beside_its_oracle_and_agrees(capsys) -> None:

@@ -1,4 +1,4 @@
-"""tools.bench.tick_profile: the phases of a small run partition its tick, the wrappers come off, bad arguments."""
+"""fallin.tools.bench.tick_profile: the phases of a small run partition its tick, the wrappers come off, bad arguments."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from tools.bench import tick_profile
-from world import indexed_sensors, keyed_noise, occlusion, spatial
+from fallin.tools.bench import tick_profile
+from fallin.world import indexed_sensors, keyed_noise, occlusion, spatial
 
 
 def test_the_phases_partition_the_tick_and_each_sensor_phase_was_timed(capsys) -> None:

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from tools.bench import transposition_model as model
+from fallin.tools.bench import transposition_model as model
 
 
 def test_known_cases() -> None:

@@ -1,4 +1,4 @@
-"""tools.bench.world_step: both drives of a small crowded run, timed beside each other, and bad arguments."""
+"""fallin.tools.bench.world_step: both drives of a small crowded run, timed beside each other, and bad arguments."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from tools.bench import world_step
+from fallin.tools.bench import world_step
 
 
 def test_both_drives_end_on_the_same_floats_and_the_bulk_row_has_its_ratio(capsys) -> None:

@@ -1,11 +1,11 @@
-"""agents.claims: refusal reasons survive the trip through an error reply's text, and the id file a restarted
+"""fallin.agents.claims: refusal reasons survive the trip through an error reply's text, and the id file a restarted
 replica reads back its old id from (anything odd in it means no id, never a crash)."""
 
 from __future__ import annotations
 
 import pytest
 
-from agents.claims import (
+from fallin.agents.claims import (
     FULL,
     NOTHING_TO_DO,
     REFUSALS,

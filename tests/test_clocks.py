@@ -1,4 +1,4 @@
-"""world.clocks: the lockstep and realtime collection of commands, driven by hand (no zenoh, no world)."""
+"""fallin.world.clocks: the lockstep and realtime collection of commands, driven by hand (no zenoh, no world)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from agents.wire import Command
-from world.clocks import Lockstep, Realtime, make_clock
+from fallin.agents.wire import Command
+from fallin.world.clocks import Lockstep, Realtime, make_clock
 
 
 class Logged:

@@ -25,10 +25,10 @@ from packaging.requirements import Requirement  # pytest's own dependency
 
 yaml = pytest.importorskip("yaml", reason="pyyaml parses docker/compose.yaml (pip install -e '.[test]')")
 
-from agents.wire import check_run  # noqa: E402
-from tools.cli import main as cli  # noqa: E402
-from tools.zenoh.config import ENV_CONNECT, ENV_ZENOH_CONFIG, effective_settings  # noqa: E402
-from world import scenario as scenarios  # noqa: E402
+from fallin.agents.wire import check_run  # noqa: E402
+from fallin.tools.cli import main as cli  # noqa: E402
+from fallin.tools.zenoh.config import ENV_CONNECT, ENV_ZENOH_CONFIG, effective_settings  # noqa: E402
+from fallin.world import scenario as scenarios  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 DOCKER = REPO / "docker"

@@ -6,10 +6,10 @@ import sys
 import pytest
 from zenoh_helpers import FALLIN, REPO_ROOT, fallin_child, free_port, stop
 
-from agents.params import ControllerParams
-from agents.wire import Command, Observation, WireError, decode
-from tools.cli import main as cli
-from tools.conformance.rules import RULES, Trace, bad_observations, judge
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Observation, WireError, decode
+from fallin.tools.cli import main as cli
+from fallin.tools.conformance.rules import RULES, Trace, bad_observations, judge
 
 BROKEN = str(REPO_ROOT / "tests" / "robots" / "broken_robot.py")
 ROBOT = [sys.executable, *FALLIN, "robot", "--run", "{run}"]

@@ -8,9 +8,9 @@ from dataclasses import replace
 import pytest
 from msgspec.structs import replace as evolve
 
-from agents.controllers import paper as ctl
-from agents.params import ControllerParams
-from agents.wire import Fiducial, LaserScan, Observation
+from fallin.agents.controllers import paper as ctl
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Fiducial, LaserScan, Observation
 
 LIFELIKE = ControllerParams()
 IDEAL = ControllerParams(drive="holonomic", max_speed=math.inf, dispersal_duration=0.0, collision_avoidance=False)

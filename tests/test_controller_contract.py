@@ -8,9 +8,9 @@ import types
 
 import pytest
 
-from agents.controllers import contract, registry
-from agents.params import ControllerParams
-from agents.wire import Command, Status
+from fallin.agents.controllers import contract, registry
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Status
 
 
 def passing(**changes) -> types.SimpleNamespace:
@@ -93,7 +93,7 @@ def test_commands_on_adversarial_observations_must_be_finite_commands_within_the
 
 
 STILL = """
-from agents.wire import Command, Status
+from fallin.agents.wire import Command, Status
 
 SPEED = {speed}
 

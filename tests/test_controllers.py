@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 from zenoh_helpers import fallin
 
-from agents.controllers import exchange, ladder
-from agents.controllers import paper as controller
-from agents.controllers import registry as controllers
-from agents.params import ControllerParams
-from agents.wire import ClaimReply, decode, encode, params_to_dict
-from world import scenario as sc
+from fallin.agents.controllers import exchange, ladder
+from fallin.agents.controllers import paper as controller
+from fallin.agents.controllers import registry as controllers
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import ClaimReply, decode, encode, params_to_dict
+from fallin.world import scenario as sc
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = {"name": "t", "robots": [{"id": 1, "x": 0.0}, {"id": 2, "x": 1.0}]}

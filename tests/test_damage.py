@@ -13,9 +13,9 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from test_recording import endpoint, fallin
 
-from tools.cli import main as cli
-from tools.mcap import writer
-from tools.mcap.reader import Recording
+from fallin.tools.cli import main as cli
+from fallin.tools.mcap import writer
+from fallin.tools.mcap.reader import Recording
 
 
 def _chunks(path: Path) -> list:

@@ -29,13 +29,13 @@ from pathlib import Path
 import pytest
 from zenoh_helpers import FALLIN
 
-from agents.controllers import paper as controller
-from tools.experiments.inprocess import simulate
-from tools.processes import supervisor as procs
-from tools.zenoh.session import free_port
-from world import scenario as scenarios
-from world.monitor import inversions
-from world.world import World
+from fallin.agents.controllers import paper as controller
+from fallin.tools.experiments.inprocess import simulate
+from fallin.tools.processes import supervisor as procs
+from fallin.tools.zenoh.session import free_port
+from fallin.world import scenario as scenarios
+from fallin.world.monitor import inversions
+from fallin.world.world import World
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TAG_VARIABLE = "FALLIN_TEST_PROCESS_TAG"  # not a setting: only marks the processes a test started
@@ -47,7 +47,7 @@ RUN_TIMEOUT = 120.0
 
 
 class Proc(procs.Child):
-    """`python -m tools.cli *argv` (or `python script *argv`) supervised by tools/processes/supervisor.py (its own
+    """`python -m fallin.tools.cli *argv` (or `python script *argv`) supervised by tools/processes/supervisor.py (its own
     process group, stdout and stderr each read line by line), tagged in its environment as a process of the current
     test."""
 

@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from agents.controllers import paper as controller
-from agents.controllers.draws import uniform
-from agents.wire import LaserScan, Observation
+from fallin.agents.controllers import paper as controller
+from fallin.agents.controllers.draws import uniform
+from fallin.agents.wire import LaserScan, Observation
 
 
 def _keys() -> list[tuple[int, ...]]:
@@ -62,7 +62,7 @@ def test_nearest_in_front_equals_the_numpy_version() -> None:
 def test_a_robot_process_imports_no_numpy_pymunk_mcap_or_matplotlib() -> None:
     """Each of them costs a robot process megabytes that it never uses (`fallin robot`'s import chain)."""
     code = (
-        "import sys; import tools.cli.main as cli; cli.build_parser('robot'); import tools.cli.commands.robot; "
+        "import sys; import fallin.tools.cli.main as cli; cli.build_parser('robot'); import fallin.tools.cli.commands.robot; "
         "print(sorted({m.split('.')[0] for m in sys.modules} & {'numpy', 'pymunk', 'mcap', 'matplotlib', 'world'}))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)

@@ -9,10 +9,10 @@ import pytest
 from fixed_seeds import lifelike_reports
 from msgspec.structs import replace
 
-from agents.controllers import exchange as ex
-from agents.controllers import exchange_motion as motion
-from agents.params import ControllerParams
-from agents.wire import Fiducial, LaserScan, Observation
+from fallin.agents.controllers import exchange as ex
+from fallin.agents.controllers import exchange_motion as motion
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Fiducial, LaserScan, Observation
 
 PARAMS = ControllerParams(name="exchange")
 

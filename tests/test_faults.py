@@ -27,8 +27,8 @@ from test_distributed import (  # noqa: F401 - processes: a fixture
 )
 from zenoh_helpers import client_config
 
-from agents.wire import WIRE_VERSION, Command, Event, Keys, Status, WireError, WorldState, decode, encode
-from world import scenario as scenarios
+from fallin.agents.wire import WIRE_VERSION, Command, Event, Keys, Status, WireError, WorldState, decode, encode
+from fallin.world import scenario as scenarios
 
 DETECTION_LIMIT = 1.0  # s, from SIGKILL to the world's robot_lost event
 

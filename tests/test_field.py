@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from zenoh_helpers import fallin
 
-from agents.wire import Command, Fiducial, LaserScan, Observation
-from world import delivery, errors
-from world import scenario as sc
-from world.errors import ErrorParams
-from world.field import FieldErrors
-from world.world import World
+from fallin.agents.wire import Command, Fiducial, LaserScan, Observation
+from fallin.world import delivery, errors
+from fallin.world import scenario as sc
+from fallin.world.errors import ErrorParams
+from fallin.world.field import FieldErrors
+from fallin.world.world import World
 
 GOLDEN = Path(__file__).parent / "golden"
 N = 4000  # robots for the statistics: the spread of a std estimate is about 1 / sqrt(2 N) = 1.1%

@@ -22,13 +22,13 @@ from test_distributed import TIMEOUT, converging, final_positions, processes, st
 from test_faults import Watcher, _send, port_of
 from zenoh_helpers import client_config
 
-from agents import settings as declarations
-from agents.wire import ClaimRequest, Command, Event, Keys, Observation, WireError, decode, encode
-from tools.cli import main as cli
-from tools.experiments.inprocess import simulate
-from tools.mcap import writer
-from tools.mcap.reader import Recording
-from world import scenario as sc
+from fallin.agents import settings as declarations
+from fallin.agents.wire import ClaimRequest, Command, Event, Keys, Observation, WireError, decode, encode
+from fallin.tools.cli import main as cli
+from fallin.tools.experiments.inprocess import simulate
+from fallin.tools.mcap import writer
+from fallin.tools.mcap.reader import Recording
+from fallin.world import scenario as sc
 
 FUZZ = settings(
     derandomize=True,

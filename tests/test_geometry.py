@@ -1,4 +1,4 @@
-"""world.geometry against numbers worked out by hand.
+"""fallin.world.geometry against numbers worked out by hand.
 
 The reference box is centred on the origin, heading 0, 2 m long (x in [-1, 1]) and 1 m wide (y in [-0.5, 0.5]).
 """
@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from world import geometry as g
+from fallin.world import geometry as g
 
 L, W = 2.0, 1.0
 

@@ -1,4 +1,4 @@
-"""The compiled kernels (world.kernels) against the numpy code they replace, kept as their oracles: the same pairs
+"""The compiled kernels (fallin.world.kernels) against the numpy code they replace, kept as their oracles: the same pairs
 with the same floats, the same visibility and the same laser ranges, bit for bit, on random layouts (lines,
 crowds of overlapping bodies, lattices of touching ones, sparse worlds that make the grid grow)."""
 
@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from world import kernels, occlusion, spatial
+from fallin.world import kernels, occlusion, spatial
 
 LENGTH, WIDTH = 0.44, 0.38
 
@@ -130,6 +130,6 @@ def test_tiny_inputs(n: int) -> None:
 
 def test_python_m_world_kernels_compiles_and_says_so() -> None:
     """What the Docker image runs at build time to fill the cache."""
-    done = subprocess.run([sys.executable, "-m", "world.kernels"], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, "-m", "fallin.world.kernels"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("kernels ready in ")

@@ -1,4 +1,4 @@
-"""world.keyed_noise: the keyed draws have the dense draws' distribution, and a reading's noise depends on its
+"""fallin.world.keyed_noise: the keyed draws have the dense draws' distribution, and a reading's noise depends on its
 own (seed, tick, viewer, target) only. Seeds are fixed, so every bound below is checked on one sample; each is
 set several standard errors wide, so a change of seed would not trip it either."""
 
@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from world import indexed_sensors, keyed_noise
-from world.scenario import BodyParams, SensorParams
+from fallin.world import indexed_sensors, keyed_noise
+from fallin.world.scenario import BodyParams, SensorParams
 
 HALF = 0.015
 
@@ -22,7 +22,7 @@ def keyed_sample(seed: int = 1, tick: int = 7) -> np.ndarray:
 
 def dense_sample(size: int, seed: int = 1) -> np.ndarray:
     """What the dense sensors draw: uniform noise from one numpy generator stream (World seeds its stream from
-    (seed, world.sensors.NOISE_STREAM) = (seed, 0x5E4503))."""
+    (seed, fallin.world.sensors.NOISE_STREAM) = (seed, 0x5E4503))."""
     return np.random.default_rng(np.random.SeedSequence([seed, 0x5E_4503])).uniform(-HALF, HALF, size=size)
 
 

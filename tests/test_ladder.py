@@ -11,12 +11,12 @@ import pytest
 from fixed_seeds import lifelike_reports
 from msgspec.structs import replace
 
-from agents.controllers import ladder
-from agents.controllers import ladder_plan as plan
-from agents.params import ControllerParams
-from agents.wire import Fiducial, LaserScan, Observation
-from tools.experiments.inprocess import simulate
-from world import scenario as sc
+from fallin.agents.controllers import ladder
+from fallin.agents.controllers import ladder_plan as plan
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Fiducial, LaserScan, Observation
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as sc
 
 
 def _scenario(n: int, seed: int, **sections: Any) -> sc.Scenario:

@@ -9,11 +9,11 @@ import math
 import pytest
 from msgspec.structs import replace
 
-from agents.controllers import ladder
-from agents.controllers import ladder_plan as plan
-from agents.params import ControllerParams
-from agents.wire import MAX_LABEL, MAX_ROBOTS, LaserScan, Observation, Status, decode, encode
-from world import scenario as sc
+from fallin.agents.controllers import ladder
+from fallin.agents.controllers import ladder_plan as plan
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import MAX_LABEL, MAX_ROBOTS, LaserScan, Observation, Status, decode, encode
+from fallin.world import scenario as sc
 
 PIONEER = ControllerParams(name="ladder")
 SLOW_TURN = ControllerParams(name="ladder", max_turn_rate=1.0)

@@ -11,11 +11,11 @@ from typing import Any
 import pytest
 from msgspec.structs import replace
 
-from agents.controllers import registry
-from agents.params import ControllerParams
-from agents.wire import Command, Observation
-from tools.experiments.inprocess import simulate
-from world import scenario as sc
+from fallin.agents.controllers import registry
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Observation
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as sc
 
 
 def _scenario(n: int, seed: int, **sections: Any) -> sc.Scenario:

@@ -2,7 +2,7 @@
 
 agents (the contract and the brain) imports nothing from world or tools; world (the engine) nothing from tools;
 none of them anything from fallin (the Python API, on top);
-no tools module imports a command module (tools.cli.commands.*) except tools/cli/main.py, the one table of
+no tools module imports a command module (fallin.tools.cli.commands.*) except tools/cli/main.py, the one table of
 subcommands; no two modules import each other, however indirectly (no cycle). And no module of agents, world or
 tools is longer than MAX_LINES, and no loose module sits at the top of tools/ (each belongs to a sub-package).
 """
@@ -52,7 +52,9 @@ def imports_of(source: str, package: list[str]) -> set[str]:
             base = node.module or ""
             if node.level:
                 base = ".".join([*package[: len(package) - node.level + 1], *([base] if base else [])])
-            for alias in node.names:  # `from tools.cli.commands import sim` imports a module, `from x import f` a name
+            for (
+                alias
+            ) in node.names:  # `from fallin.tools.cli.commands import sim` imports a module, `from x import f` a name
                 qualified = f"{base}.{alias.name}"
                 names.add(qualified if _is_module(qualified) else base)
     return names
@@ -75,7 +77,7 @@ def upward_imports() -> set[tuple[str, str]]:
         for name in imported(path):
             if any(_within(name, banned) for banned in FORBIDDEN.get(top, ())):
                 found.add((rel, name))
-            commands = _within(name, "tools.cli.commands") and name != "tools.cli.commands"
+            commands = _within(name, "fallin.tools.cli.commands") and name != "fallin.tools.cli.commands"
             if top == "tools" and commands and rel != "tools/cli/main.py" and not rel.startswith("tools/cli/commands/"):
                 found.add((rel, name))
             if rel.startswith("tools/cli/commands/") and commands:
@@ -87,7 +89,7 @@ def test_the_import_reader_sees_what_a_module_imports():
     """The checker itself: plain, from- and relative imports, and imports inside functions, are all seen."""
     source = "\n".join(
         (
-            "import world.world",
+            "import fallin.world.world",
             "from . import sim",
             "from ...mcap import reader",
             "def f():",
@@ -95,9 +97,9 @@ def test_the_import_reader_sees_what_a_module_imports():
         )
     )
     assert imports_of(source, ["tools", "cli", "commands"]) == {
-        "world.world",
-        "tools.cli.commands.sim",
-        "tools.mcap.reader",
+        "fallin.world.world",
+        "fallin.tools.cli.commands.sim",
+        "fallin.tools.mcap.reader",
         "tools.run",
     }
 

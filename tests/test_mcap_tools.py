@@ -28,12 +28,12 @@ from test_recording import (
 )
 from zenoh_helpers import FALLIN, client_config, stop
 
-from agents import wire
-from agents.wire import ClaimReply, Command, Event, Keys, Observation, RobotTruth, Status, WorldState
-from tools.cli import main as cli
-from tools.mcap import reader, writer
-from tools.mcap.reader import Recording
-from tools.mcap.writer import Recorder
+from fallin.agents import wire
+from fallin.agents.wire import ClaimReply, Command, Event, Keys, Observation, RobotTruth, Status, WorldState
+from fallin.tools.cli import main as cli
+from fallin.tools.mcap import reader, writer
+from fallin.tools.mcap.reader import Recording
+from fallin.tools.mcap.writer import Recorder
 
 ORIGINAL_GAPS_MS = [0, 5, 30, 80, 12, 50, 0, 3, 120, 20, 60, 7, 40, 90, 15, 25, 0, 70, 10, 35]
 """Gaps between the messages of the synthetic source recording (ms), irregular on purpose; ~0.7 s in all."""
@@ -350,7 +350,7 @@ def test_replay_remap(router_port, tmp_path):
 
 
 def test_replay_plan_never_feeds_the_recorded_run_by_default():
-    from tools.cli.commands.replay import ReplayError, _remaps, default_run, make_plan
+    from fallin.tools.cli.commands.replay import ReplayError, _remaps, default_run, make_plan
 
     parser_args = cli.build_parser("replay").parse_args(["replay", "f.mcap"])
     plan = make_plan(parser_args, "paper")

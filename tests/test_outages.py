@@ -25,7 +25,7 @@ from test_distributed import (  # noqa: F401 - processes: a fixture
 from test_faults import Watcher, port_of, start_realtime_world, start_robots
 from zenoh_helpers import client_config
 
-from agents.wire import Keys
+from fallin.agents.wire import Keys
 
 DYING_ROBOT = str(REPO_ROOT / "tests" / "robots" / "dying_robot.py")
 

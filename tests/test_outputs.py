@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 from test_recording import fallin
 
-from agents.wire import MAX_ROBOTS
-from tools.cli import main as cli
-from tools.cli import outputs
-from tools.cli.errors import BadInput
-from tools.mcap import writer
-from tools.mcap.reader import Recording
+from fallin.agents.wire import MAX_ROBOTS
+from fallin.tools.cli import main as cli
+from fallin.tools.cli import outputs
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.mcap import writer
+from fallin.tools.mcap.reader import Recording
 
 TOO_MANY = f"the number of robots must be in [1, {MAX_ROBOTS}]"
 QUICK = 30.0

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from zenoh_helpers import REPO_ROOT, fallin, fallin_child, free_port, start_router, stop
 
-from tools.plugins.template import CONTROLLER
+from fallin.tools.plugins.template import CONTROLLER
 
 PLUGIN = "sorter_plugin"
 SIM = ("--scenario", "paper-a", "--profile", "ideal")
@@ -90,7 +90,7 @@ def sweep_beside_paper(name: str, out: Path, **where) -> None:
 
 def test_an_installed_plugin_sorts_in_sim_run_and_sweep_by_its_entry_point(venv, tmp_path):
     listed = subprocess.run(
-        [str(venv), "-c", "from agents.controllers import plugins; print(plugins.installed())"],
+        [str(venv), "-c", "from fallin.agents.controllers import plugins; print(plugins.installed())"],
         capture_output=True, text=True, check=True, cwd=tmp_path,
     )  # fmt: skip
     assert f"'{PLUGIN}': '{PLUGIN}.controller'" in listed.stdout

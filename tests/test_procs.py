@@ -1,4 +1,4 @@
-"""tools.processes.supervisor: fewer_gc_pauses raises the collector's threshold while a loop runs, and restores it, even
+"""fallin.tools.processes.supervisor: fewer_gc_pauses raises the collector's threshold while a loop runs, and restores it, even
 on error."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import gc
 
 import pytest
 
-from tools.processes.supervisor import GC_THRESHOLD, fewer_gc_pauses
+from fallin.tools.processes.supervisor import GC_THRESHOLD, fewer_gc_pauses
 
 
 def test_the_threshold_is_raised_inside_and_restored_after_even_on_error() -> None:

@@ -1,6 +1,6 @@
 """The MCAP recorder: `fallin record` as its own process against real publishers, and tools/recording.py.
 
-Every zenoh test runs real processes (a router, the recorder, a publisher: `python -m tools.bench.record publish`,
+Every zenoh test runs real processes (a router, the recorder, a publisher: `python -m fallin.tools.bench.record publish`,
 which puts wire-encoded messages of a run with timestamps and CongestionControl.BLOCK) over 127.0.0.1 on free
 ports, and reads the files back with mcap's own reader. Waits are on lines and process exits, never sleeps: the
 publisher ends with a "finished" event, on which the recorder finalizes and exits by itself.
@@ -23,16 +23,16 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from zenoh_helpers import FALLIN, Child, expect_line, fallin, kill, start_role, stop
 
-from agents import wire
-from agents.wire import Keys, WorldState
-from tools.bench import record as bench_record
-from tools.cli import main as cli
-from tools.foxglove import scene
-from tools.mcap import reader, writer
-from tools.mcap.reader import Recording
-from tools.mcap.recorder import LiveRecorder
-from tools.mcap.writer import Recorder
-from world import scenario as scenarios
+from fallin.agents import wire
+from fallin.agents.wire import Keys, WorldState
+from fallin.tools.bench import record as bench_record
+from fallin.tools.cli import main as cli
+from fallin.tools.foxglove import scene
+from fallin.tools.mcap import reader, writer
+from fallin.tools.mcap.reader import Recording
+from fallin.tools.mcap.recorder import LiveRecorder
+from fallin.tools.mcap.writer import Recorder
+from fallin.world import scenario as scenarios
 
 TIMEOUT = 30.0
 
@@ -67,7 +67,7 @@ def start_recorder(port: int, path: Path, run: str, *extra: str) -> Merged:
 
 
 def start_publisher(port: int, run: str, *extra: str) -> Merged:
-    proc = Merged(["-m", "tools.bench.record", "publish", "--run", run, "--connect", endpoint(port), *extra])
+    proc = Merged(["-m", "fallin.tools.bench.record", "publish", "--run", run, "--connect", endpoint(port), *extra])
     try:
         expect_line(proc, "ready", TIMEOUT)
     except BaseException:

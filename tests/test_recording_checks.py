@@ -13,8 +13,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
-from tools.cli import main as cli
-from tools.mcap.scan import FOOTER_RECORD, MAGIC
+from fallin.tools.cli import main as cli
+from fallin.tools.mcap.scan import FOOTER_RECORD, MAGIC
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from zenoh_helpers import fallin
 
-from world import scenario as sc
+from fallin.world import scenario as sc
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = {"name": "t", "robots": [{"id": 1, "x": 0.0}, {"id": 2, "x": 1.0}]}

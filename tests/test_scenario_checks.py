@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from zenoh_helpers import fallin
 
-from agents import settings
-from world import scenario as sc
+from fallin.agents import settings
+from fallin.world import scenario as sc
 
 ROBOTS = "robots = [{ id = 1, x = 0.0 }, { id = 2, x = 3.0 }]\n"
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from agents.wire import SCHEMAS
-from tools.cli import main as cli
-from tools.cli.commands.schemas import SUFFIX, rendered
+from fallin.agents.wire import SCHEMAS
+from fallin.tools.cli import main as cli
+from fallin.tools.cli.commands.schemas import SUFFIX, rendered
 
 COMMITTED = Path(__file__).resolve().parent.parent / "docs" / "schemas"
 

@@ -36,8 +36,8 @@ import zenoh
 from netns import NsProcess, stop_all
 from zenoh_helpers import FALLIN, expect_line, fallin, fallin_child, free_port, spawn, stop
 
-from agents.wire import Command, Keys, encode
-from tools.zenoh import acl
+from fallin.agents.wire import Command, Keys, encode
+from fallin.tools.zenoh import acl
 
 REPO = Path(__file__).resolve().parent.parent
 RUN = f"sec-{os.getpid()}"
@@ -52,10 +52,10 @@ SCENARIO = ["--scenario", "paper-a", "--profile", "lifelike", "--seed", "1"]
 FLOOD = r"""
 import argparse, sys, threading
 import zenoh
-from agents.wire import Command, encode
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import open_session
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents.wire import Command, encode
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import open_session
+from fallin.tools.zenoh.signals import stop_on_signals
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--key", required=True)

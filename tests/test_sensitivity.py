@@ -12,11 +12,11 @@ import msgspec
 import pytest
 from zenoh_helpers import fallin
 
-from tools.cli.main import main
-from tools.experiments import sensitivity, sweep, sweep_report
-from tools.experiments.inprocess import simulate
-from world import scenario as sc
-from world.errors import field_errors
+from fallin.tools.cli.main import main
+from fallin.tools.experiments import sensitivity, sweep, sweep_report
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as sc
+from fallin.world.errors import field_errors
 
 
 def test_a_plan_scales_one_group_at_a_time_and_shares_the_baseline() -> None:
@@ -49,7 +49,7 @@ def test_the_default_study_is_the_66_conditions_docs_field_md_counts() -> None:
 
 
 def test_the_help_and_docs_name_each_group_with_its_settings() -> None:
-    from tools.cli.commands import sensitivity as command
+    from fallin.tools.cli.commands import sensitivity as command
 
     page = (Path(__file__).parent.parent / "docs" / "field.md").read_text(encoding="utf-8")
     for name, group in sensitivity.GROUPS.items():

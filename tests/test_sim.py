@@ -14,11 +14,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from zenoh_helpers import fallin
 
-from agents import wire
-from tools.experiments import sorter
-from tools.experiments.inprocess import simulate
-from world import scenario as sc
-from world.monitor import RunSummary
+from fallin.agents import wire
+from fallin.tools.experiments import sorter
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as sc
+from fallin.world.monitor import RunSummary
 
 ROOT = Path(__file__).resolve().parents[1]
 

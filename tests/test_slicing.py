@@ -16,10 +16,10 @@ from mcap.reader import make_reader
 from test_recording import TIMEOUT, Merged, endpoint, start_recorder
 from zenoh_helpers import FALLIN, fallin, stop
 
-from agents import wire
-from agents.wire import Keys, WorldState
-from tools.mcap.parts import existing_parts, part_path
-from tools.mcap.select import KeySelection, SelectionError, TimeWindow
+from fallin.agents import wire
+from fallin.agents.wire import Keys, WorldState
+from fallin.tools.mcap.parts import existing_parts, part_path
+from fallin.tools.mcap.select import KeySelection, SelectionError, TimeWindow
 
 RUN = "slices"
 KEYS = ["robot/*/cmd", "world/**"]

@@ -12,9 +12,9 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from zenoh_helpers import fallin
 
-from tools.cli import main as cli
-from tools.experiments import sorter
-from world import scenario as sc
+from fallin.tools.cli import main as cli
+from fallin.tools.experiments import sorter
+from fallin.world import scenario as sc
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""The indexed sensors (world.spatial, world.occlusion, world.indexed_sensors) against the dense all-pairs
+"""The indexed sensors (fallin.world.spatial, fallin.world.occlusion, fallin.world.indexed_sensors) against the dense all-pairs
 computation as the oracle, on random layouts: clusters of overlapping bodies, lines of touching bodies, robots
 at exactly the range, spread swarms large enough for the grid, n = 1 and 2; and against World itself."""
 
@@ -12,11 +12,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.wire import Command
-from world import geometry, indexed_sensors, spatial
-from world.scenario import BodyParams, SensorParams, from_dict
-from world.sensors import DenseSensors
-from world.world import World
+from fallin.agents.wire import Command
+from fallin.world import geometry, indexed_sensors, spatial
+from fallin.world.scenario import BodyParams, SensorParams, from_dict
+from fallin.world.sensors import DenseSensors
+from fallin.world.world import World
 
 BODY = BodyParams()
 
@@ -236,7 +236,7 @@ def test_equals_the_world_on_a_driven_swarm() -> None:
 
 def test_kernels_give_geometrys_floats() -> None:
     """The indexed kernels look cosines up instead of computing them again; the floats must not change."""
-    from world import occlusion
+    from fallin.world import occlusion
 
     rng = np.random.default_rng(9)
     n = 400

@@ -7,10 +7,10 @@ import json
 
 import pytest
 
-from agents import wire
-from tools.experiments.inprocess import simulate
-from world import scenario as sc
-from world.monitor import Percentiles, RunSummary, ServedRun, Timing, exit_status
+from fallin.agents import wire
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as sc
+from fallin.world.monitor import Percentiles, RunSummary, ServedRun, Timing, exit_status
 
 
 @pytest.fixture(scope="module")

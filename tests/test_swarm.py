@@ -12,9 +12,9 @@ from __future__ import annotations
 import pytest
 from test_distributed import final_positions, processes  # noqa: F401 - processes: a fixture
 
-from tools.bench.robot_process import Watcher, bare_session
-from tools.experiments.inprocess import simulate
-from world import scenario as scenarios
+from fallin.tools.bench.robot_process import Watcher, bare_session
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as scenarios
 
 SEED = 2
 

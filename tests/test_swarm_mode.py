@@ -10,8 +10,8 @@ import json
 from test_recording import TIMEOUT, endpoint, start_recorder
 from zenoh_helpers import expect_line, fallin, fallin_child, stop
 
-from agents.wire import Event, Keys, decode
-from tools.mcap.reader import Recording
+from fallin.agents.wire import Event, Keys, decode
+from fallin.tools.mcap.reader import Recording
 
 RUN = "waits"
 

@@ -42,8 +42,8 @@ yaml = pytest.importorskip("yaml", reason="pyyaml parses docker/compose.yaml (pi
 from test_compose import command_argv, environment, healthcheck_argv, resolved_compose, start_order  # noqa: E402
 from zenoh_helpers import FALLIN, fallin  # noqa: E402
 
-from agents.wire import Event, Keys, WorldState, decode  # noqa: E402
-from tools.mcap.reader import Recording  # noqa: E402
+from fallin.agents.wire import Event, Keys, WorldState, decode  # noqa: E402
+from fallin.tools.mcap.reader import Recording  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 # A quick run that converges: paper-a's four lifelike robots, seed 1, about 240 ticks of 0.1 s (checked with

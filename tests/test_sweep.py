@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from zenoh_helpers import FALLIN, REPO_ROOT, clean_environment
 
-from tools.cli.main import main
-from tools.experiments import sweep, sweep_report
-from world import scenario as sc
+from fallin.tools.cli.main import main
+from fallin.tools.experiments import sweep, sweep_report
+from fallin.world import scenario as sc
 
 TINY = ["sweep", "--scenario", "random", "--robots", "4", "--seeds", "2", "--seed-base", "11", "--max-time", "30"]
 
@@ -241,7 +241,7 @@ def test_a_stop_signal_stops_the_workers_and_exits_130(sig: int) -> None:
 
 
 def test_a_sweep_run_is_the_fallin_sim_run_of_its_seed(local: tuple[Path, str]) -> None:
-    from tools.experiments.inprocess import simulate
+    from fallin.tools.experiments.inprocess import simulate
 
     recorded = json.loads(local[1])["conditions"][0]["runs"][0]["summary"]
     alone = simulate(sc.load("random", robots=4, seed=11, max_time=30)).to_dict()

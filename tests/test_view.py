@@ -26,12 +26,12 @@ from test_distributed import (  # noqa: F401 - processes: a fixture
     stop,
 )
 
-from agents import wire
-from agents.wire import Keys, WorldState
-from tools.foxglove.liveview import LiveView, log_topic
-from tools.foxglove.scene import scene_topic
-from tools.mcap.reader import Recording
-from tools.zenoh.session import free_port
+from fallin.agents import wire
+from fallin.agents.wire import Keys, WorldState
+from fallin.tools.foxglove.liveview import LiveView, log_topic
+from fallin.tools.foxglove.scene import scene_topic
+from fallin.tools.mcap.reader import Recording
+from fallin.tools.zenoh.session import free_port
 
 BODY = (0.6, 0.3)
 """A footprint no built-in profile has, so that a box of this size can only come from the scenario."""

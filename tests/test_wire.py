@@ -14,8 +14,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agents.params import ControllerParams
-from agents.wire import (
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import (
     EVENT_KINDS,
     MAX_LASER_SAMPLES,
     MAX_PAYLOAD,
@@ -45,7 +45,7 @@ from agents.wire import (
     schema_for,
     type_name,
 )
-from agents.wire.params import LEFT_OUT_WHEN
+from fallin.agents.wire.params import LEFT_OUT_WHEN
 
 FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 QUICK = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -19,8 +19,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.params import ControllerParams
-from agents.wire import (
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import (
     MESSAGE_TYPES,
     ClaimReply,
     ClaimRequest,

@@ -1,4 +1,4 @@
-"""world.world.World: sensors, drive, contacts, determinism and bookkeeping."""
+"""fallin.world.world.World: sensors, drive, contacts, determinism and bookkeeping."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import numpy as np
 import pymunk
 import pytest
 
-from agents.wire import Command, Fiducial, LaserScan, Observation
-from world import geometry
-from world.bodies import ANGLE, VELOCITY, BodyTable, X, Y
-from world.scenario import Scenario, from_dict
-from world.world import World
+from fallin.agents.wire import Command, Fiducial, LaserScan, Observation
+from fallin.world import geometry
+from fallin.world.bodies import ANGLE, VELOCITY, BodyTable, X, Y
+from fallin.world.scenario import Scenario, from_dict
+from fallin.world.world import World
 
 
 def make(

@@ -19,8 +19,8 @@ import pytest
 import zenoh
 from zenoh_helpers import client_config, expect_line, free_port, kill, spawn, start_role, start_router, stop
 
-from tools.cli.commands import router
-from tools.zenoh.config import (
+from fallin.tools.cli.commands import router
+from fallin.tools.zenoh.config import (
     DEFAULT_CONNECT,
     ENV_CONNECT,
     ENV_LISTEN,
@@ -31,7 +31,7 @@ from tools.zenoh.config import (
     effective_settings,
     zenoh_config,
 )
-from tools.zenoh.signals import stop_on_signals
+from fallin.tools.zenoh.signals import stop_on_signals
 
 TIMEOUT = 10.0
 
@@ -279,7 +279,7 @@ def test_router_on_a_taken_port_exits_1():
     port = free_port()
     first = start_router(port)
     try:
-        second = spawn(["-m", "tools.cli.commands.router", "--listen", f"tcp/127.0.0.1:{port}"])
+        second = spawn(["-m", "fallin.tools.cli.commands.router", "--listen", f"tcp/127.0.0.1:{port}"])
         with pytest.raises(AssertionError, match="ended"):  # never says ready
             expect_line(second, "ready", TIMEOUT)
         assert second.wait(timeout=TIMEOUT) == 1
@@ -288,14 +288,14 @@ def test_router_on_a_taken_port_exits_1():
 
 
 def test_router_runs_as_a_module_with_help():
-    proc = spawn(["-m", "tools.cli.commands.router", "--help"])
+    proc = spawn(["-m", "fallin.tools.cli.commands.router", "--help"])
     usage = expect_line(proc, "usage:", TIMEOUT)
-    assert "tools.cli.commands.router" in usage
+    assert "fallin.tools.cli.commands.router" in usage
     assert proc.wait(timeout=TIMEOUT) == 0
 
 
 def test_pingpong_benchmark_smoke():
-    bench = spawn(["-m", "tools.bench.pingpong", "--count", "20", "--warmup", "5", "--sizes", "200"])
+    bench = spawn(["-m", "fallin.tools.bench.pingpong", "--count", "20", "--warmup", "5", "--sizes", "200"])
     header = expect_line(bench, "payload B", 2 * TIMEOUT)
     assert "median us" in header and "p99 us" in header
     rows = [expect_line(bench, "      200", TIMEOUT) for _ in range(2)]  # express off, on
@@ -305,7 +305,7 @@ def test_pingpong_benchmark_smoke():
 
 
 def test_interrupted_benchmark_exits_and_leaves_nothing():
-    bench = spawn(["-m", "tools.bench.pingpong", "--count", "1000000", "--warmup", "0", "--sizes", "200"])
+    bench = spawn(["-m", "fallin.tools.bench.pingpong", "--count", "1000000", "--warmup", "0", "--sizes", "200"])
     measuring = expect_line(bench, "measuring:", 2 * TIMEOUT)  # its router, pong and ping are all up
     children = [int(word.rstrip(",")) for word in measuring.split()[3::3]]
     assert len(children) == 3, measuring

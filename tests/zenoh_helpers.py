@@ -30,8 +30,8 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:  # when run as a script from tests/
     sys.path.insert(0, str(REPO_ROOT))
 
-from tools.processes import supervisor as procs  # noqa: E402
-from tools.zenoh.session import free_port  # noqa: E402
+from fallin.tools.processes import supervisor as procs  # noqa: E402
+from fallin.tools.zenoh.session import free_port  # noqa: E402
 
 __all__ = [
     "FALLIN",
@@ -51,7 +51,7 @@ __all__ = [
 ]
 
 READY_TIMEOUT = 15.0
-FALLIN = ("-m", "tools.cli")
+FALLIN = ("-m", "fallin.tools.cli")
 """This checkout's `fallin` command after the interpreter: every test starts it as `[python, *FALLIN, ARGS]`,
 through `fallin`, `fallin_child`, or a wrapper of its own that needs another environment (a network namespace)."""
 
@@ -175,9 +175,9 @@ def client_config(port: int) -> zenoh.Config:
 def _roles(argv: list[str]) -> int:
     import argparse
 
-    from tools.zenoh.config import add_zenoh_arguments
-    from tools.zenoh.session import open_session
-    from tools.zenoh.signals import stop_on_signals
+    from fallin.tools.zenoh.config import add_zenoh_arguments
+    from fallin.tools.zenoh.session import open_session
+    from fallin.tools.zenoh.signals import stop_on_signals
 
     parser = argparse.ArgumentParser(prog="zenoh_helpers.py")
     parser.add_argument("role", choices=("pub", "sub", "token", "queryable"))

@@ -32,7 +32,9 @@ X, Y, ANGLE, VX, VY, OMEGA = _columns(
 VELOCITY = slice(VX, OMEGA + 1)  # the columns `write_velocities` takes, in order
 _WRITE_COLUMNS = _columns(batch.get_body_layout(_DRIVE), (Fields.VELOCITY, Fields.ANGULAR_VELOCITY))
 if _WRITE_COLUMNS != [0, 1, 2] or (VY - VX, OMEGA - VX) != (1, 2):  # pymunk.batch is marked experimental
-    raise ImportError(f"world.bodies: pymunk {pymunk.version} packs batch records in an order it does not expect")
+    raise ImportError(
+        f"fallin.world.bodies: pymunk {pymunk.version} packs batch records in an order it does not expect"
+    )
 
 
 class BodyTable:

@@ -20,7 +20,7 @@ from abc import ABC, abstractmethod
 from collections import Counter
 from collections.abc import Callable, Iterable
 
-from agents.wire import Command
+from fallin.agents.wire import Command
 
 MAX_TIMING_SAMPLES = 200_000
 

@@ -2,7 +2,7 @@
 
 `plan(errors, seed, tick, robots)` says, for one tick, when each robot's observation goes out (seconds after
 the tick's observations are ready) or that it is dropped; its draws are keyed by (seed, robot, tick, purpose)
-like every error model's (`world.field`). `Courier` sends the payloads at those times from one thread of its
+like every error model's (`fallin.world.field`). `Courier` sends the payloads at those times from one thread of its
 own, in the order they fall due, so the server's tick thread never waits for a late one. The lockstep clock
 does not use it: it waits for every robot's command, so a dropped observation would only stall the tick.
 """
@@ -19,9 +19,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from world.errors import ErrorParams
-from world.field import OBS_DELAY, OBS_DROP
-from world.keyed_noise import keyed, keyed_normal
+from fallin.world.errors import ErrorParams
+from fallin.world.field import OBS_DELAY, OBS_DROP
+from fallin.world.keyed_noise import keyed, keyed_normal
 
 MAX_LATE = 2.0
 """The longest delay (s) an observation is held; the lognormal's far tail is cut there."""

@@ -6,7 +6,7 @@ same floats as before the section existed. The `field` profile (world/params.py)
 a Pioneer 2-DX with a SICK LMS200 on a campus Wi-Fi; docs/field.md lists them with their sources. Where a
 source is memory or judgment rather than a document read, the docs say "unverified".
 
-Every random draw is keyed by (seed, robot, tick, purpose) (`world.keyed_noise.keyed`), so a lockstep run of
+Every random draw is keyed by (seed, robot, tick, purpose) (`fallin.world.keyed_noise.keyed`), so a lockstep run of
 processes still equals `fallin sim` float for float. world/field.py applies the errors to the world's phases;
 world/delivery.py applies the realtime ones (latency, jitter, dropped observations) to the server's sends.
 """
@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from agents import settings
-from agents.settings import setting
+from fallin.agents import settings
+from fallin.agents.settings import setting
 
 LOCALIZATIONS = ("gps", "odom")
 MAX_DELAY = 10.0

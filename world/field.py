@@ -1,9 +1,9 @@
-"""The error models of `world.errors`, applied to the world's phases: the commands the bodies follow, the
+"""The error models of `fallin.world.errors`, applied to the world's phases: the commands the bodies follow, the
 odometry each base reports, the laser, the fiducials, and the time each robot sees.
 
 `FieldErrors` holds each robot's fixed draws (made once, keyed by (seed, robot, purpose) at tick 0) and its
 odometry estimate; everything else is drawn per tick, keyed by (seed, robot, tick, purpose[, beam or target]),
-so that the same run gives the same floats in one process or across many (`world.keyed_noise.keyed`).
+so that the same run gives the same floats in one process or across many (`fallin.world.keyed_noise.keyed`).
 
 The odometry dead-reckons the true motion of each tick, as Stage's position model does in its "odom" mode
 (libstage/model_position.cc:501-513), with Stage's per-robot scale errors on the distance and the angle it
@@ -18,9 +18,9 @@ import math
 import msgspec
 import numpy as np
 
-from agents.wire import Fiducial, LaserScan, Observation, Odometry
-from world.errors import ErrorParams
-from world.keyed_noise import keyed, keyed_normal
+from fallin.agents.wire import Fiducial, LaserScan, Observation, Odometry
+from fallin.world.errors import ErrorParams
+from fallin.world.keyed_noise import keyed, keyed_normal
 
 # Purposes of uniform draws (`keyed`), and of normal ones (`keyed_normal`, which takes 2p and 2p + 1).
 SPEED_SCALE, TURN_SCALE, ODOM_X, ODOM_Y, ODOM_HEADING, LASER_BIAS, CLOCK_DRIFT = range(100, 107)

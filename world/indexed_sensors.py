@@ -1,7 +1,7 @@
 """The sensor phase on the spatial index: poses in, fiducial readings and laser ranges out.
 
-What `World` computes with dense n x n matrices, computed from the pairs within range (`world.spatial`), with
-noise drawn only for the readings that exist (`world.keyed_noise`). Visibility and laser ranges equal the dense
+What `World` computes with dense n x n matrices, computed from the pairs within range (`fallin.world.spatial`), with
+noise drawn only for the readings that exist (`fallin.world.keyed_noise`). Visibility and laser ranges equal the dense
 code's; the noise has the same distribution but other values, since it is keyed by (seed, tick, viewer id,
 target id) rather than drawn from one generator stream.
 """
@@ -14,9 +14,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.wire import Fiducial, LaserScan, Observation
-from world import geometry, keyed_noise, occlusion, spatial
-from world.scenario import BodyParams, SensorParams
+from fallin.agents.wire import Fiducial, LaserScan, Observation
+from fallin.world import geometry, keyed_noise, occlusion, spatial
+from fallin.world.scenario import BodyParams, SensorParams
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

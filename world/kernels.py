@@ -1,8 +1,8 @@
 """Compiled kernels (numba `njit`, cached on disk) for the three sensor loops whose numpy form pays Python's call
 cost many times a tick: the range query's candidate pairs, occlusion and the laser.
 
-Each kernel does, element by element, the arithmetic of the numpy code it replaces (`world.spatial`,
-`world.occlusion`), which stays as the oracle the tests compare against:
+Each kernel does, element by element, the arithmetic of the numpy code it replaces (`fallin.world.spatial`,
+`fallin.world.occlusion`), which stays as the oracle the tests compare against:
 
 - `near_pairs` computes the range query's pairs with `spatial`'s expressions (its hypot is libm's, as numpy's);
 - `occluded` answers the same segment-box test (`geometry.slab`, operation for operation, with the heading
@@ -14,7 +14,7 @@ Each kernel does, element by element, the arithmetic of the numpy code it replac
   loop and the world server both sense through `World.step`).
 
 No kernel uses fastmath, so LLVM neither reorders nor fuses the floating-point operations. The first call in a
-fresh environment compiles (about 5 s on 2 cores, `python -m world.kernels`); later processes load the cache.
+fresh environment compiles (about 5 s on 2 cores, `python -m fallin.world.kernels`); later processes load the cache.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
-# Distinct from the controllers' streams (agents/controllers/paper.py) and from world.world.NOISE_STREAM's use.
+# Distinct from the controllers' streams (agents/controllers/paper.py) and from fallin.world.world.NOISE_STREAM's use.
 KEYED_NOISE_STREAM = 0x5E_4504
 RANGE_STREAM = 0
 BEARING_STREAM = 1
@@ -79,7 +79,7 @@ _PURPOSE_GAMMA = 0xD1B54A32D192ED03  # another odd 64-bit constant: purposes kee
 
 def keyed(seed: int, tick: int, robot: ArrayLike, purpose: int, index: ArrayLike = 0) -> FloatArray:
     """Uniform draws in [0, 1), one per (robot, index) element, keyed by (seed, robot, tick, purpose, index): the
-    error models' draws (`world.field`). A draw made once per robot uses tick 0. `purpose` is a small int >= 0
+    error models' draws (`fallin.world.field`). A draw made once per robot uses tick 0. `purpose` is a small int >= 0
     naming what the draw is for; index (e.g. a beam, or a target robot) in [0, 2**32)."""
     shape = np.broadcast_shapes(np.shape(robot), np.shape(index))
     r = np.broadcast_to(np.asarray(robot, dtype=np.int64), shape).reshape(-1)

@@ -8,10 +8,10 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 
-from agents.wire import Command, WorldState
-from world.monitor import ConvergenceMonitor, RunSummary, ServedRun, summarise
-from world.scenario import Scenario
-from world.world import World
+from fallin.agents.wire import Command, WorldState
+from fallin.world.monitor import ConvergenceMonitor, RunSummary, ServedRun, summarise
+from fallin.world.scenario import Scenario
+from fallin.world.world import World
 
 TickHook = Callable[[WorldState, ConvergenceMonitor], None]
 """Called after every tick with the new ground truth and the monitor that has just seen it."""

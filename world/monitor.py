@@ -13,8 +13,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from agents.wire import WorldState
-from world.scenario import ConvergenceParams, Scenario
+from fallin.agents.wire import WorldState
+from fallin.world.scenario import ConvergenceParams, Scenario
 
 
 def is_sorted(state: WorldState) -> bool:

@@ -1,8 +1,8 @@
-"""Occlusion on the spatial index (numpy's three stages, the oracle of `world.kernels.occluded`, which
+"""Occlusion on the spatial index (numpy's three stages, the oracle of `fallin.world.kernels.occluded`, which
 `occluded` calls): whether the segment between two robots' centres meets a third body's box.
 
 The answer is the dense code's, pair for pair: every candidate goes through the same bounding-box cull and exact
-segment-box test (`world.geometry`) as there; only the candidates differ, and they always include every body the
+segment-box test (`fallin.world.geometry`) as there; only the candidates differ, and they always include every body the
 dense code could find on the segment (each stage below passes a superset of the bodies whose centre lies within
 a half-diagonal of the segment). Three stages, each on the pairs still open:
 
@@ -25,8 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from world import geometry, kernels
-from world.spatial import SLACK, BoolArray, FloatArray, IntArray, Pairs, spread
+from fallin.world import geometry, kernels
+from fallin.world.spatial import SLACK, BoolArray, FloatArray, IntArray, Pairs, spread
 
 ALL_BODIES_BELOW = 20_000  # (pair, body) tests below which the stages cost more than testing every body
 STRIP_WIDTH = 3.0  # m, width of the columns of stage 3
@@ -205,7 +205,7 @@ def occluded(
 ) -> BoolArray:
     """For each of the near pairs `which` (indices below near.half, so viewer < target): whether the segment
     between the two centres meets the box of a third body, as the dense occlusion test says; by the compiled
-    grid walk (`world.kernels.occluded`), whose oracle is `occluded_numpy`."""
+    grid walk (`fallin.world.kernels.occluded`), whose oracle is `occluded_numpy`."""
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     which = np.asarray(which, dtype=np.int64)
     if which.size == 0 or len(pos) < 3:

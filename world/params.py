@@ -1,5 +1,5 @@
 """The parameters of a run, as frozen dataclasses: the body, sensors, world and convergence settings, the error
-models (`world.errors`), the three profiles (`ideal`, `lifelike`, `field`) that fill all of them, and a scenario
+models (`fallin.world.errors`), the three profiles (`ideal`, `lifelike`, `field`) that fill all of them, and a scenario
 (robots, start line, seed, profile).
 world/scenario.py loads them from TOML and is the one place they are validated."""
 
@@ -9,11 +9,11 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
-from agents import settings
-from agents.params import ControllerParams
-from agents.settings import setting
-from agents.wire.contract import MAX_LASER_SAMPLES
-from world.errors import ErrorParams, field_errors
+from fallin.agents import settings
+from fallin.agents.params import ControllerParams
+from fallin.agents.settings import setting
+from fallin.agents.wire.contract import MAX_LASER_SAMPLES
+from fallin.world.errors import ErrorParams, field_errors
 
 MAX_TICK = 10.0
 """The longest tick (s) a world takes."""
@@ -130,7 +130,7 @@ class Scenario:
 
 def drawing(scenario: Scenario) -> dict[str, Any]:
     """What a viewer needs to draw the run and cannot see in the world state: the body footprint (m) and the y
-    of the start line. The world puts it in its "started" event (`tools.foxglove.scene.layout_from_event` reads it)."""
+    of the start line. The world puts it in its "started" event (`fallin.tools.foxglove.scene.layout_from_event` reads it)."""
     body = scenario.profile.body
     return {"body": {"length": body.length, "width": body.width}, "y0": scenario.y0}
 
@@ -168,7 +168,7 @@ def lifelike_profile() -> Profile:
 
 
 def field_profile() -> Profile:
-    """`lifelike` with the errors of real robots (`world.errors.field_errors`): actuation scale and slip, Stage's
+    """`lifelike` with the errors of real robots (`fallin.world.errors.field_errors`): actuation scale and slip, Stage's
     default odometry localization, laser noise and dropouts, missed fiducials, and robots' clocks that disagree
     (docs/field.md lists each with its source)."""
     return replace(lifelike_profile(), name="field", errors=field_errors())

@@ -12,7 +12,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable
 
-from agents.claims import ALIVE, FINISHING, FULL, UNKNOWN_ROBOT
+from fallin.agents.claims import ALIVE, FINISHING, FULL, UNKNOWN_ROBOT
 
 CLAIM_HOLD = 5.0
 """Seconds an id handed out by a claim stays reserved for the claimant before its token shows up."""
@@ -23,7 +23,7 @@ def ids_text(ids: Iterable[int]) -> str:
 
 
 class ClaimRefused(Exception):
-    """A claim that cannot be granted: `reason` is one of agents.claims.REFUSALS, the message says why."""
+    """A claim that cannot be granted: `reason` is one of fallin.agents.claims.REFUSALS, the message says why."""
 
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)

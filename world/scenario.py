@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 
-from agents import settings
-from agents.controllers import registry as controllers
-from agents.params import ControllerParams
-from agents.settings import Range
-from agents.wire.contract import MAX_ROBOTS, UINT64_MAX
-from world.errors import ErrorParams
-from world.params import (  # noqa: F401 - re-exported: scenarios and their parameters are one API
+from fallin.agents import settings
+from fallin.agents.controllers import registry as controllers
+from fallin.agents.params import ControllerParams
+from fallin.agents.settings import Range
+from fallin.agents.wire.contract import MAX_ROBOTS, UINT64_MAX
+from fallin.world.errors import ErrorParams
+from fallin.world.params import (  # noqa: F401 - re-exported: scenarios and their parameters are one API
     PROFILES,
     BodyParams,
     ConvergenceParams,
@@ -34,7 +34,7 @@ from world.params import (  # noqa: F401 - re-exported: scenarios and their para
     ideal_profile,
     lifelike_profile,
 )
-from world.scenario_file import (  # noqa: F401 - re-exported: the file's limits and its error are the loader's
+from fallin.world.scenario_file import (  # noqa: F401 - re-exported: the file's limits and its error are the loader's
     MAX_BYTES,
     MAX_DEPTH,
     ScenarioError,

@@ -19,7 +19,7 @@ class ScenarioError(ValueError):
 
 
 def builtin_names() -> list[str]:
-    return sorted(p.stem for p in resources.files("world.scenarios").iterdir() if p.name.endswith(".toml"))
+    return sorted(p.stem for p in resources.files("fallin.world.scenarios").iterdir() if p.name.endswith(".toml"))
 
 
 def read(name_or_path: str) -> dict[str, Any]:
@@ -33,7 +33,7 @@ def read(name_or_path: str) -> dict[str, Any]:
         except OSError as exc:
             raise ScenarioError(f"cannot read scenario file {path}: {exc.strerror}") from None
     else:
-        resource = resources.files("world.scenarios") / f"{name_or_path}.toml"
+        resource = resources.files("fallin.world.scenarios") / f"{name_or_path}.toml"
         if not resource.is_file():
             raise ScenarioError(
                 f"unknown scenario {name_or_path!r}: built-in scenarios are {', '.join(builtin_names())}, "

@@ -2,15 +2,15 @@
 robot, with noise and occlusion) and a laser range finder. Two implementations of one interface,
 `observe(positions, headings, tick, t) -> SensorPhase` (poses in, every robot's Observation out):
 
-* `Sensors`, what the world uses: the pairs within range from a spatial index (`world.indexed_sensors`, on
-  `world.spatial` and `world.occlusion`), so its cost grows with the neighbours a robot has, not with n^2; noise is
-  drawn only for the readings that exist, keyed by (seed, tick, viewer, target) (`world.keyed_noise`), so a
+* `Sensors`, what the world uses: the pairs within range from a spatial index (`fallin.world.indexed_sensors`, on
+  `fallin.world.spatial` and `fallin.world.occlusion`), so its cost grows with the neighbours a robot has, not with n^2; noise is
+  drawn only for the readings that exist, keyed by (seed, tick, viewer, target) (`fallin.world.keyed_noise`), so a
   reading's noise does not depend on what else is seen.
 * `DenseSensors`, the oracle: the same readings from dense n x n matrices, with noise from one generator stream
   (two full n x n draws a tick). The tests check that both see the same robots and the same laser ranges, with
   noise of the same distribution; `fallin bench` runs both.
 
-`world.geometry` holds the exact box and ray tests, and the brute-force oracles the tests compare against.
+`fallin.world.geometry` holds the exact box and ray tests, and the brute-force oracles the tests compare against.
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.wire import Fiducial, LaserScan, Observation
-from world import geometry, spatial
-from world.indexed_sensors import SensorPhase, sense
-from world.scenario import BodyParams, SensorParams
+from fallin.agents.wire import Fiducial, LaserScan, Observation
+from fallin.world import geometry, spatial
+from fallin.world.indexed_sensors import SensorPhase, sense
+from fallin.world.scenario import BodyParams, SensorParams
 
 NOISE_STREAM = 0x5E_4503
 """DenseSensors' generator is seeded from SeedSequence([seed, NOISE_STREAM]); controllers use other streams."""

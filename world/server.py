@@ -1,10 +1,10 @@
 """The world server: the simulated world of one run, serving observations to robot processes over zenoh.
 
-One `WorldServer` owns a `World` and a zenoh session. It declares, under the run's keys (`agents.wire.Keys`):
+One `WorldServer` owns a `World` and a zenoh session. It declares, under the run's keys (`fallin.agents.wire.Keys`):
 
 * the liveliness token `alive_world`, so robots notice when the world goes away;
 * the queryable `world_claim`: a `ClaimRequest` gets a `ClaimReply` (an id, the run's seed and the controller
-  parameters), or an error reply `<reason>: <detail>` (`agents.claims`: an id the scenario does not have, the id
+  parameters), or an error reply `<reason>: <detail>` (`fallin.agents.claims`: an id the scenario does not have, the id
   of a robot that is alive, no free id, the run finishing);
 * a liveliness subscriber on `alive_robots` (with history): robots come and go;
 * a subscriber on `cmd_any`: the robots' commands, each validated (and rejected, counted, logged if bad) on
@@ -13,18 +13,18 @@ One `WorldServer` owns a `World` and a zenoh session. It declares, under the run
   thread (~80 us each here), a plain one queues for zenoh's sender thread, which batches a tick's observations.
 
 It waits until every robot of the scenario is alive, publishes the event "started", then ticks: publish every
-active robot's observation, collect the commands by the run's clock (`world.clocks`: lockstep or realtime), step
-the world, publish the new state (realtime: the profile's late and lost observations, `world.delivery`). With the
+active robot's observation, collect the commands by the run's clock (`fallin.world.clocks`: lockstep or realtime), step
+the world, publish the new state (realtime: the profile's late and lost observations, `fallin.world.delivery`). With the
 lockstep clock, given the same scenario and seed, the positions equal those of `fallin sim`, float for float: robots
 run exactly `controller.step` on every observation in order, and JSON carries floats exactly.
 
 A robot whose token disappears is held still where it is (`World.set_active(id, False)`, event "robot_lost");
 when a token for its id reappears it is driven again (event "robot_joined"). The run ends on convergence, at the
 scenario's max time, on SIGINT/SIGTERM, or when no robot has been alive for --start-timeout; the event "finished"
-carries the summary (`world.monitor.RunSummary` with its `ServedRun`: the counts of rejected and late commands,
+carries the summary (`fallin.world.monitor.RunSummary` with its `ServedRun`: the counts of rejected and late commands,
 the robots alive at the end, and timing).
 
-The zenoh-free part, the world with its monitor and summary, is `world.loop.TickLoop`, which the in-process
+The zenoh-free part, the world with its monitor and summary, is `fallin.world.loop.TickLoop`, which the in-process
 simulator runs too.
 """
 
@@ -41,8 +41,8 @@ from typing import Any
 
 import zenoh
 
-from agents.claims import BAD_REQUEST, refusal
-from agents.wire import (
+from fallin.agents.claims import BAD_REQUEST, refusal
+from fallin.agents.wire import (
     ClaimReply,
     ClaimRequest,
     Command,
@@ -55,14 +55,14 @@ from agents.wire import (
     json_safe,
     params_to_dict,
 )
-from world import delivery
-from world.clocks import CLOCKS, make_clock
-from world.log import Log, Stream
-from world.loop import TickHook, TickLoop
-from world.monitor import Percentiles, RunSummary, ServedRun, Timing, exit_status
-from world.roster import ClaimRefused, Roster, ids_text
-from world.scenario import Scenario, drawing
-from world.tokens import token_appears
+from fallin.world import delivery
+from fallin.world.clocks import CLOCKS, make_clock
+from fallin.world.log import Log, Stream
+from fallin.world.loop import TickHook, TickLoop
+from fallin.world.monitor import Percentiles, RunSummary, ServedRun, Timing, exit_status
+from fallin.world.roster import ClaimRefused, Roster, ids_text
+from fallin.world.scenario import Scenario, drawing
+from fallin.world.tokens import token_appears
 
 __all__ = ["CLOCKS", "ServerOptions", "WorldServer", "write_stats"]
 LEAVE_TIMEOUT = 3.0

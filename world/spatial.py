@@ -1,5 +1,5 @@
 """Sensors whose cost grows with the neighbours, not with n^2: a uniform grid over the robots' centres, the
-range query on it, and the laser that uses it (occlusion, the third sensor, is `world.occlusion`).
+range query on it, and the laser that uses it (occlusion, the third sensor, is `fallin.world.occlusion`).
 
 Each function is pure (poses in, readings out) and gives exactly what the dense all-pairs code gives: the same
 pairs and the same floats, because every distance, bearing and hit is computed by the same element-wise
@@ -13,7 +13,7 @@ superset of the pairs the dense code could accept:
   (`laser_ranges`).
 
 Below 48 robots, or with an infinite range, the all-pairs matrix is cheaper and is used. Indices are positions
-in the pose arrays (0..n-1); robot ids only matter for the noise (`world.keyed_noise`).
+in the pose arrays (0..n-1); robot ids only matter for the noise (`fallin.world.keyed_noise`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from world import geometry, kernels
+from fallin.world import geometry, kernels
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -88,7 +88,7 @@ def _make_pairs(positions: FloatArray, viewer: IntArray, target: IntArray, radiu
 
 def pairs_within(positions: FloatArray, radius: float) -> Pairs:
     """Every directed pair of distinct robots whose centres are at most `radius` apart (radius may be inf), from
-    the compiled grid (`world.kernels.near_pairs`) from DENSE_BELOW robots on."""
+    the compiled grid (`fallin.world.kernels.near_pairs`) from DENSE_BELOW robots on."""
     return _pairs_within(positions, radius, compiled=True)
 
 
@@ -229,7 +229,7 @@ def laser_ranges(
     near: Pairs | None = None,
 ) -> FloatArray:
     """(n, samples): each robot's laser, the distance along every beam from its centre to the nearest other body
-    box, math.inf beyond laser_range (the dense laser's floats), cast by the compiled kernel (`world.kernels`).
+    box, math.inf beyond laser_range (the dense laser's floats), cast by the compiled kernel (`fallin.world.kernels`).
     `near`, pairs within at least laser_range + a half-diagonal, saves the range query."""
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     heads = np.asarray(headings, dtype=np.float64).reshape(-1)

@@ -3,11 +3,11 @@
 `World.step` runs four fixed phases per tick:
 
 1. commands: each robot's body-frame command is checked, clamped to its drive's bounds, scaled by its
-   actuation errors (`world.field`) and stored (a missing or inactive robot's command is a stop; a non-finite
+   actuation errors (`fallin.world.field`) and stored (a missing or inactive robot's command is a stop; a non-finite
    one is a ValueError);
 2. physics: `world.substeps` pymunk steps of `world.tick / world.substeps` seconds each;
-3. sensors: the observations for the new tick, computed from the true poses (`world.sensors`), with the
-   errors of the profile's `[errors]` (`world.field`: laser, fiducials, odometry, clocks);
+3. sensors: the observations for the new tick, computed from the true poses (`fallin.world.sensors`), with the
+   errors of the profile's `[errors]` (`fallin.world.field`: laser, fiducials, odometry, clocks);
 4. ground truth: the `WorldState` of the new tick.
 
 How the drive reaches pymunk. A robot's velocity is its command from its current heading (unicycle: linear *
@@ -16,7 +16,7 @@ every sub-step. Pymunk's sub-step first moves every body by its velocity (p += v
 forces, no damping), then finds the contacts, then integrates velocities (a body's velocity callback) and runs
 its contact solver, which removes any approach velocity into a contact.
 
-- A robot that touches nobody is driven in bulk (`world.bodies`): before every sub-step, and once after the
+- A robot that touches nobody is driven in bulk (`fallin.world.bodies`): before every sub-step, and once after the
   last, World reads every body's heading and writes that robot's velocity, all bodies in one pymunk.batch call
   each. Its move in the next sub-step is then exactly v(h) * dt, and with no contact the solver leaves the
   velocity alone, so this is what a callback run in the previous sub-step would have left there.
@@ -58,12 +58,12 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import pymunk
 
-from agents.wire import Command, Observation, RobotTruth, WorldState
-from world import geometry
-from world.bodies import ANGLE, OMEGA, VELOCITY, VX, VY, BodyTable, X, Y
-from world.field import FieldErrors
-from world.scenario import Scenario
-from world.sensors import DenseSensors, Sensors
+from fallin.agents.wire import Command, Observation, RobotTruth, WorldState
+from fallin.world import geometry
+from fallin.world.bodies import ANGLE, OMEGA, VELOCITY, VX, VY, BodyTable, X, Y
+from fallin.world.field import FieldErrors
+from fallin.world.scenario import Scenario
+from fallin.world.sensors import DenseSensors, Sensors
 
 ROBOT_COLLISION_TYPE = 1
 CONTACT_SKIN = 0.005  # m, rounded skin around each collision box
@@ -77,7 +77,7 @@ class World:
 
     Robots start at (spec.x, scenario.y0 + scenario.initial_offset), heading spec.heading. `observe()` gives
     the observations of the current tick, `step(commands)` advances one tick and returns the new ground truth.
-    `sensors` is the sensor model (`world.sensors`: the spatial-index one, or the dense oracle); `bulk_drive`
+    `sensors` is the sensor model (`fallin.world.sensors`: the spatial-index one, or the dense oracle); `bulk_drive`
     False drives every body through its velocity callback (the module docstring), the bulk drive's oracle.
     """
 

@@ -20,8 +20,8 @@ from typing import Any
 
 import msgspec
 
-from agents.params import ControllerParams
-from agents.wire import Command, Fiducial, LaserScan, Observation, Status, decode, encode
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Fiducial, LaserScan, Observation, Status, decode, encode
 
 FUNCTIONS = ("initial_memory", "step", "status")
 """What every controller defines; `line_problems` is optional."""

@@ -44,14 +44,14 @@ import math
 
 from msgspec.structs import replace
 
-from agents.controllers import exchange_motion as motion
-from agents.controllers import paper as controller
-from agents.controllers.draws import keyed_uniform
-from agents.controllers.exchange_memory import CLIMB, DESCEND, REST, TRAVEL, WAIT, Memory, Reading, View
-from agents.controllers.exchange_motion import REST_BAND
-from agents.controllers.kinematics import odometry_dx
-from agents.params import ControllerParams
-from agents.wire import Command, Fiducial, Observation, Status
+from fallin.agents.controllers import exchange_motion as motion
+from fallin.agents.controllers import paper as controller
+from fallin.agents.controllers.draws import keyed_uniform
+from fallin.agents.controllers.exchange_memory import CLIMB, DESCEND, REST, TRAVEL, WAIT, Memory, Reading, View
+from fallin.agents.controllers.exchange_motion import REST_BAND
+from fallin.agents.controllers.kinematics import odometry_dx
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Fiducial, Observation, Status
 
 DECIDE_EVERY = 1.0  # s between decision instants, pairs of one parity at a time: long enough for a robot
 # that decided at one instant to be seen moving at the next (its LUNGE takes 0.35 s)

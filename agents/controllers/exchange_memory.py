@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from msgspec import Struct
 
-from agents.controllers.paper import role_of
+from fallin.agents.controllers.paper import role_of
 
 REST, CLIMB, TRAVEL, WAIT, DESCEND = "rest", "climb", "travel", "wait", "descend"
 

@@ -23,10 +23,10 @@ from __future__ import annotations
 
 import math
 
-from agents.controllers.exchange_memory import CLIMB, REST, TRAVEL, WAIT, Memory
-from agents.controllers.kinematics import wrap
-from agents.params import ControllerParams
-from agents.wire import Command, Observation
+from fallin.agents.controllers.exchange_memory import CLIMB, REST, TRAVEL, WAIT, Memory
+from fallin.agents.controllers.kinematics import wrap
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Observation
 
 REST_BAND = 0.6  # m: resting heights are within this of the line
 INNER, OUTER = 1.2, 1.8  # m: the lanes of each side, 0.6 m apart (a body is 0.38 m wide)

@@ -45,12 +45,12 @@ from collections.abc import Sequence
 from msgspec import Struct
 from msgspec.structs import replace
 
-from agents.controllers import ladder_plan as plan
-from agents.controllers import ladder_sight as sight
-from agents.controllers.kinematics import odometry_dx, wrap
-from agents.controllers.ladder_plan import EVEN, LIFT, MAX_SPACING, SEEN_RISE, TURNED, UP
-from agents.params import ControllerParams
-from agents.wire import Command, Observation, Status
+from fallin.agents.controllers import ladder_plan as plan
+from fallin.agents.controllers import ladder_sight as sight
+from fallin.agents.controllers.kinematics import odometry_dx, wrap
+from fallin.agents.controllers.ladder_plan import EVEN, LIFT, MAX_SPACING, SEEN_RISE, TURNED, UP
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Observation, Status
 
 PURSUE_UNTIL = 0.3  # rad of the half turn left below which the swap runs at planned speed (pursuit is ill-posed)
 WAVE_SLACK = 0.25  # hops: a neighbour's sign is seen one or two ticks (half a hop or a hop) after its slot, and a

@@ -15,8 +15,8 @@ import itertools
 import math
 from collections.abc import Sequence
 
-from agents.controllers.kinematics import wrap
-from agents.params import ControllerParams
+from fallin.agents.controllers.kinematics import wrap
+from fallin.agents.params import ControllerParams
 
 HOP_TICKS = 2  # ticks from one robot to the next in the start waves: a neighbour's sign is seen one or two ticks on
 SQUARE_TICKS = 2  # ticks a round leaves after a swap's half circle, to square up

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from agents.wire import Observation
+from fallin.agents.wire import Observation
 
 ID_WINDOW = 0.3  # of a spacing: a fiducial this close along x to a neighbouring column's resting place, and
 # within ID_HEIGHT of the robot's height, is that column's robot (a robot passing by in a swap is further off)

@@ -6,7 +6,7 @@ their dispersal and avoidance timers and what they have learnt of their place in
 one (plus a counter that makes its random draws reproducible).
 
 Ranks and roles. Robot r (its id) seeks the place r along x, ascending. Its neighbours are r - 1 (lower) and
-r + 1 (upper). The sorter's equations are written in the reverse index (see `tools.experiments.sorter`), so in rank
+r + 1 (upper). The sorter's equations are written in the reverse index (see `fallin.tools.experiments.sorter`), so in rank
 terms
 the corrected Eq. 5-9 read, with y' = y - y0 + epsilon:
 
@@ -26,11 +26,11 @@ import math
 from msgspec import Struct
 from msgspec.structs import replace
 
-from agents.controllers.draws import keyed_uniform
-from agents.controllers.kinematics import wrap
-from agents.controllers.multistep import adams_bashforth, flow_gain
-from agents.params import ControllerParams
-from agents.wire import Command, Observation, Status
+from fallin.agents.controllers.draws import keyed_uniform
+from fallin.agents.controllers.kinematics import wrap
+from fallin.agents.controllers.multistep import adams_bashforth, flow_gain
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Observation, Status
 
 # Controller states (Fig. 3).
 DISPERSE = "disperse"

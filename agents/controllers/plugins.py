@@ -17,7 +17,7 @@ import sys
 import types
 from typing import Any
 
-from agents.controllers.contract import Controller, checks, controller_of, owners
+from fallin.agents.controllers.contract import Controller, checks, controller_of, owners
 
 GROUP = "fallin.controllers"
 """The entry-point group a package declares its controllers in."""

@@ -1,6 +1,6 @@
 """The robot controllers, by name: `ControllerParams.name` (scenario key `[controller] name`) picks one.
 
-Each controller is a module with the same three pure functions as `agents.controllers.paper` (the paper's):
+Each controller is a module with the same three pure functions as `fallin.agents.controllers.paper` (the paper's):
 `initial_memory(robot, seed)`, `step(observation, memory, params) -> (command, memory)` and `status(memory, tick)`;
 one that cannot run from every start also has `line_problems(xs, headings, laser[, params])`, which the scenario
 loader asks. The in-process simulator and the robot process look the controller up here, so a name works wherever
@@ -9,9 +9,9 @@ plugin (agents/controllers/plugins.py): an installed package's entry point, or `
 
 from __future__ import annotations
 
-from agents.controllers import exchange, ladder, plugins
-from agents.controllers import paper as controller
-from agents.controllers.contract import Controller, controller_of
+from fallin.agents.controllers import exchange, ladder, plugins
+from fallin.agents.controllers import paper as controller
+from fallin.agents.controllers.contract import Controller, controller_of
 
 __all__ = ["CONTROLLERS", "Controller", "get"]
 

@@ -11,8 +11,8 @@ Modules: `contract` (limits, WireError), `keys`, `messages`, `params` (Controlle
 `checks` and `explain` (the contract's error messages), `codec`, `schemas`.
 """
 
-from agents.wire.codec import decode, encode, json_safe, type_name
-from agents.wire.contract import (
+from fallin.agents.wire.codec import decode, encode, json_safe, type_name
+from fallin.agents.wire.contract import (
     EVENT_KINDS,
     MAX_ANGLE,
     MAX_DETAIL_DEPTH,
@@ -28,8 +28,8 @@ from agents.wire.contract import (
     WIRE_VERSION,
     WireError,
 )
-from agents.wire.keys import ANY, Keys, Relative, check_robot_id, check_run
-from agents.wire.messages import (
+from fallin.agents.wire.keys import ANY, Keys, Relative, check_robot_id, check_run
+from fallin.agents.wire.messages import (
     MESSAGE_TYPES,
     ClaimReply,
     ClaimRequest,
@@ -43,8 +43,8 @@ from agents.wire.messages import (
     Status,
     WorldState,
 )
-from agents.wire.params import params_from_dict, params_to_dict
-from agents.wire.schemas import SCHEMAS, schema_bytes, schema_for
+from fallin.agents.wire.params import params_from_dict, params_to_dict
+from fallin.agents.wire.schemas import SCHEMAS, schema_bytes, schema_for
 
 __all__ = [
     "ANY",

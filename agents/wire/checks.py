@@ -13,7 +13,7 @@ import numbers
 import re
 from typing import Any
 
-from agents.wire.contract import MAX_DETAIL_DEPTH, WireError, kind, show
+from fallin.agents.wire.contract import MAX_DETAIL_DEPTH, WireError, kind, show
 
 
 def check_text(value: str, path: str) -> str:

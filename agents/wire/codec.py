@@ -28,9 +28,17 @@ from typing import Any, Union
 import msgspec
 import msgspec.inspect as mi
 
-from agents.wire.contract import ADDED_FIELDS, MAX_PAYLOAD, READABLE_VERSIONS, WIRE_VERSION, WireError, kind, show
-from agents.wire.explain import FIELD_CHECKS, explain, struct_info
-from agents.wire.messages import MESSAGE_TYPES
+from fallin.agents.wire.contract import (
+    ADDED_FIELDS,
+    MAX_PAYLOAD,
+    READABLE_VERSIONS,
+    WIRE_VERSION,
+    WireError,
+    kind,
+    show,
+)
+from fallin.agents.wire.explain import FIELD_CHECKS, explain, struct_info
+from fallin.agents.wire.messages import MESSAGE_TYPES
 
 _NAMES: dict[type, str] = {cls: name for name, cls in MESSAGE_TYPES.items()}
 _PREFIX = b'{"v":%d,' % WIRE_VERSION

@@ -14,7 +14,7 @@ from typing import Any
 
 import msgspec.inspect as mi
 
-from agents.wire.checks import (
+from fallin.agents.wire.checks import (
     check_bool,
     check_detail,
     check_fields,
@@ -22,9 +22,9 @@ from agents.wire.checks import (
     check_int,
     check_str,
 )
-from agents.wire.contract import EVENT_KINDS, MAX_LABEL, UINT64_MAX, WireError, kind, show
-from agents.wire.messages import ClaimReply, Event
-from agents.wire.params import check_params
+from fallin.agents.wire.contract import EVENT_KINDS, MAX_LABEL, UINT64_MAX, WireError, kind, show
+from fallin.agents.wire.messages import ClaimReply, Event
+from fallin.agents.wire.params import check_params
 
 FieldCheck = Callable[[Any, str, bool], Any]
 FIELD_CHECKS: dict[tuple[type, str], FieldCheck] = {

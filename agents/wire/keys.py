@@ -6,7 +6,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from agents.wire.contract import MAX_ROBOTS, ROOT, RUN_PATTERN, WireError, kind, show
+from fallin.agents.wire.contract import MAX_ROBOTS, ROOT, RUN_PATTERN, WireError, kind, show
 
 _RUN_RE = re.compile(RUN_PATTERN)
 _ID_RE = re.compile(r"[1-9][0-9]{0,3}")

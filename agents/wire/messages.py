@@ -16,8 +16,8 @@ from typing import Annotated, Any, Literal
 import msgspec
 from msgspec import Meta, Struct
 
-from agents.params import ControllerParams
-from agents.wire.contract import (
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire.contract import (
     EVENT_KINDS,
     FLOAT_MAX,
     INT64_MAX,
@@ -33,7 +33,7 @@ from agents.wire.contract import (
     kind,
     show,
 )
-from agents.wire.params import PARAMS_SCHEMA, params_from_dict
+from fallin.agents.wire.params import PARAMS_SCHEMA, params_from_dict
 
 RobotId = Annotated[int, Meta(ge=1, le=MAX_ROBOTS)]
 Tick = Annotated[int, Meta(ge=0, le=INT64_MAX)]

@@ -15,10 +15,10 @@ from typing import Any, Literal
 
 import msgspec
 
-from agents import settings
-from agents.params import ControllerParams
-from agents.wire.checks import check_bool, check_fields, check_float, check_int, check_str
-from agents.wire.contract import INT64_MAX, MAX_PAYLOAD, WireError
+from fallin.agents import settings
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire.checks import check_bool, check_fields, check_float, check_int, check_str
+from fallin.agents.wire.contract import INT64_MAX, MAX_PAYLOAD, WireError
 
 PARAM_TYPES: dict[str, type] = {
     f.name: typing.get_type_hints(ControllerParams)[f.name] for f in fields(ControllerParams)
@@ -38,7 +38,7 @@ LEFT_OUT_WHEN = {
 _ABSENT = object()
 """Parameters written only when they differ from these values (and read as these when absent)."""
 if not set(PARAM_TYPES.values()) <= {float, int, bool, str}:  # pragma: no cover - a new kind of parameter
-    raise TypeError(f"agents.wire cannot carry ControllerParams field types {PARAM_TYPES}")
+    raise TypeError(f"fallin.agents.wire cannot carry ControllerParams field types {PARAM_TYPES}")
 
 
 def _value(name: str, value: Any, path: str, outgoing: bool) -> Any:

@@ -9,9 +9,9 @@ from typing import Any
 
 import msgspec
 
-from agents.wire.contract import WIRE_VERSION, WireError, show
-from agents.wire.messages import MESSAGE_TYPES
-from agents.wire.params import LEFT_OUT_WHEN, PARAM_TYPES
+from fallin.agents.wire.contract import WIRE_VERSION, WireError, show
+from fallin.agents.wire.messages import MESSAGE_TYPES
+from fallin.agents.wire.params import LEFT_OUT_WHEN, PARAM_TYPES
 
 _DIALECT = "https://json-schema.org/draft/2020-12/schema"
 _REF = "#/$defs/"
@@ -28,7 +28,7 @@ def _inline(node: Any, defs: dict[str, Any]) -> Any:
         return _inline(defs[node["$ref"].removeprefix(_REF)], defs)
     out = {key: _inline(value, defs) for key, value in node.items() if key not in ("title", "default")}
     if out.get("type") == "object" and "properties" in out:
-        # The controller parameters leave out a field that has its default (agents.wire.params), so that field is
+        # The controller parameters leave out a field that has its default (fallin.agents.wire.params), so that field is
         # optional there, with its default; every other field is required.
         optional = LEFT_OUT_WHEN if set(out["properties"]) == set(PARAM_TYPES) else {}
         for name, value in optional.items():

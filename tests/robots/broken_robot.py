@@ -21,11 +21,11 @@ import os
 import queue
 import sys
 
-from agents.robot import claim
-from agents.wire import Command, Event, Keys, Observation, WireError, decode, encode
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import open_session
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents.robot import claim
+from fallin.agents.wire import Command, Event, Keys, Observation, WireError, decode, encode
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import open_session
+from fallin.tools.zenoh.signals import stop_on_signals
 
 FAULTS = ("none", "wrong-tick", "skip", "never-exit", "crash-on-bad", "lateral")
 

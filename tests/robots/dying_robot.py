@@ -2,7 +2,7 @@
 
     python tests/robots/dying_robot.py --die-at TICK ROBOT-OPTIONS...
 
-It is the real robot (`tools.robot_cmd`, `agents.robot.RobotProcess`) with one change: on the observation of
+It is the real robot (`tools.robot_cmd`, `fallin.agents.robot.RobotProcess`) with one change: on the observation of
 tick TICK it leaves at once with os._exit(3) instead of answering, as a crash would (no clean-up; zenoh's link
 closes with the process). Against a lockstep world that is deterministic: the world cannot step past that tick
 before it has lost this robot.
@@ -14,9 +14,9 @@ import argparse
 import os
 import sys
 
-from agents import robot
-from agents.wire import Observation, WireError, decode
-from tools.cli.commands import robot as robot_cmd
+from fallin.agents import robot
+from fallin.agents.wire import Observation, WireError, decode
+from fallin.tools.cli.commands import robot as robot_cmd
 
 
 def main(argv: list[str]) -> int:

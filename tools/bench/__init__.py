@@ -1,4 +1,4 @@
-"""The benchmarks, each run as `python -m tools.bench.<name>` (docs/commands.md lists them), and what
+"""The benchmarks, each run as `python -m fallin.tools.bench.<name>` (docs/commands.md lists them), and what
 they share."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import argparse
 
 
 def parser(name: str, doc: str | None) -> argparse.ArgumentParser:
-    """The argument parser of `python -m tools.bench.<name>`, with the module's docstring `doc` as its help."""
+    """The argument parser of `python -m fallin.tools.bench.<name>`, with the module's docstring `doc` as its help."""
     return argparse.ArgumentParser(
-        prog=f"python -m tools.bench.{name}",
+        prog=f"python -m fallin.tools.bench.{name}",
         description=(doc or "").strip(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

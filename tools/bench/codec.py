@@ -1,13 +1,13 @@
 """Wire codec benchmark: encode and decode of a lifelike 100-robot observation and world state.
 
-    python -m tools.bench.codec [--robots 100] [--ticks 5] [--samples 200] [--json]
-    python -m tools.bench.codec --old old_wire.py     # also time another codec module, e.g. wire v1's
+    python -m fallin.tools.bench.codec [--robots 100] [--ticks 5] [--samples 200] [--json]
+    python -m fallin.tools.bench.codec --old old_wire.py     # also time another codec module, e.g. wire v1's
                                                       # (git show 0733ba2:agents/wire.py > old_wire.py)
 
 The messages come from a real `World` of the `random` scenario (lifelike profile) after a few ticks driven by
 the controllers: the observation is the one with the most fiducials, with its laser scan. Each row gives the
 median time of one operation (µs) for the standard library's json doing the same work (the baseline, measured
-in the same run), for agents.wire, and their ratio; with --old, that codec's time and old/new.
+in the same run), for fallin.agents.wire, and their ratio; with --old, that codec's time and old/new.
 
 Exit status: 0 measured, 2 bad arguments.
 """
@@ -24,11 +24,11 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
-from agents import wire
-from agents.controllers import paper as controller
-from tools.cli.terminal import table
-from world import scenario as scenarios
-from world.world import World
+from fallin.agents import wire
+from fallin.agents.controllers import paper as controller
+from fallin.tools.cli.terminal import table
+from fallin.world import scenario as scenarios
+from fallin.world.world import World
 
 
 def lifelike_messages(robots: int, ticks: int, seed: int = 1) -> dict[str, Any]:
@@ -111,7 +111,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.bench.codec", description=(__doc__ or "").strip(),
+    parser = argparse.ArgumentParser(prog="python -m fallin.tools.bench.codec", description=(__doc__ or "").strip(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     parser.add_argument("--robots", type=int, default=100, help="robots in the world (default 100)")
     parser.add_argument("--ticks", type=int, default=5, help="ticks before the messages are taken (default 5)")

@@ -1,4 +1,4 @@
-"""How often and how fast runs converge, beside the paper's figures: `python -m tools.bench.convergence`.
+"""How often and how fast runs converge, beside the paper's figures: `python -m fallin.tools.bench.convergence`.
 
 Runs each scenario in one process (`fallin sim`) for a range of seeds, in both profiles, on every core, and
 prints the share of seeds that ended sorted and converged and the quartiles of their convergence times.
@@ -15,9 +15,9 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from tools.cli.terminal import table
-from tools.experiments.inprocess import simulate
-from world import scenario as scenarios
+from fallin.tools.cli.terminal import table
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as scenarios
 
 # The paper's Section 5: approximate convergence times (s) of its Fig. 4 rows.
 PAPER = {"paper-a": (10, 90), "paper-e": (10, 300), "paper-i": (7, 250)}
@@ -66,7 +66,9 @@ def format_table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.bench.convergence", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m fallin.tools.bench.convergence", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--seeds", type=int, default=20, help="seeds 1..N per scenario (default 20)")
     parser.add_argument("--profiles", default="ideal,lifelike", help="comma-separated (default both)")
     parser.add_argument("--workers", type=int, default=multiprocessing.cpu_count())

@@ -1,11 +1,11 @@
 """How far the ideal profile's robots end from their initial set, at gain 1 and at the scenario's ramped gain.
 
-    python -m tools.bench.ideal_set [--sizes 16,32,48,64] [--seeds 3] [--seed-base 1] [--max-time 900]
+    python -m fallin.tools.bench.ideal_set [--sizes 16,32,48,64] [--seeds 3] [--seed-base 1] [--max-time 900]
                                     [--workers N] [--json]
 
 For each n and seed, the `random` scenario in the ideal profile, run as its robots run it: the sorter's flow
 with the robots' scheme (AB4) on the profile's tick, at the gain schedule the scenario gives the controller
-(`world.scenario._with_flow_gain`), and, as the baseline in the same run, at gain 1 throughout. A world run
+(`fallin.world.scenario._with_flow_gain`), and, as the baseline in the same run, at gain 1 throughout. A world run
 equals the sorter's flow float for float (tests/test_sim.py), at a fraction of the cost, so 64 robots take
 seconds. Each row gives the start gain, how many runs ended sorted, the largest and the median final set
 error (max |x_final - sorted x_initial|), the median time until every |y'| < 1e-4 (the settle time; "-" if
@@ -26,9 +26,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from tools.cli.terminal import table
-from tools.experiments import sorter
-from world import scenario as scenarios
+from fallin.tools.cli.terminal import table
+from fallin.tools.experiments import sorter
+from fallin.world import scenario as scenarios
 
 SETTLED = 1e-4  # |y'| below which a pair counts as exchanged for good
 SAMPLE = 1.0  # s between the rows that the settle time is read from
@@ -122,7 +122,7 @@ def format_table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.bench.ideal_set", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m fallin.tools.bench.ideal_set", description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="16,32,48,64", help="comma-separated team sizes (default 16,32,48,64)")
     parser.add_argument("--seeds", type=int, default=3, help="seeds per size (default 3)")
     parser.add_argument("--seed-base", type=int, default=1, help="the first seed (default 1)")

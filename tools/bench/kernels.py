@@ -1,8 +1,8 @@
-"""Each compiled kernel of the world (world.kernels) beside the numpy code it replaces, on the same poses.
+"""Each compiled kernel of the world (fallin.world.kernels) beside the numpy code it replaces, on the same poses.
 
-    python -m tools.bench.kernels [--sizes 100,1000] [--layouts line,spread] [--repeat 5] [--json]
+    python -m fallin.tools.bench.kernels [--sizes 100,1000] [--layouts line,spread] [--repeat 5] [--json]
 
-For each layout and n (tools.bench.sensors' layouts, the lifelike profile's 50 m fiducial range and 180-beam 8 m
+For each layout and n (fallin.tools.bench.sensors' layouts, the lifelike profile's 50 m fiducial range and 180-beam 8 m
 laser) it times, taking turns so that a busy machine slows both alike:
 
 - `range query`: `spatial.pairs_within` against `spatial.pairs_within_numpy` (the pairs within 50 m);
@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from tools import bench
-from tools.bench.sensors import layout, sizes_and_layouts, timed
-from world import kernels, occlusion, spatial
-from world import scenario as scenarios
+from fallin.tools import bench
+from fallin.tools.bench.sensors import layout, sizes_and_layouts, timed
+from fallin.world import kernels, occlusion, spatial
+from fallin.world import scenario as scenarios
 
 
 def _pair_set(p: spatial.Pairs) -> set[tuple[Any, ...]]:

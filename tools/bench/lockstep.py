@@ -1,14 +1,14 @@
 """Lockstep benchmark: how fast a distributed run ticks, next to the same run in one process, and how long a
 robot takes to answer, next to a raw zenoh ping-pong over the same path.
 
-    python -m tools.bench.lockstep [--robots 4,16,64] [--ticks 200]
+    python -m fallin.tools.bench.lockstep [--robots 4,16,64] [--ticks 200]
 
 For each n it runs `fallin run --clock lockstep` (router, world and n robot processes on 127.0.0.1; lifelike
 profile, random scenario) for --ticks ticks and reads the world's summary and its --stats file: ticks per wall
 second of the world's loop, and the observation-to-command round trip the world measures (from the put of a
 robot's observation to the arrival of that robot's command, for every robot and tick). Beside it: the same
-scenario simulated in this process (`tools.cli.commands.sim.simulate`, the loop of `fallin sim`), and a raw zenoh
-ping-pong (`tools.bench.pingpong`: ping -> router -> pong -> router -> ping, the path of an observation and its command)
+scenario simulated in this process (`fallin.tools.cli.commands.sim.simulate`, the loop of `fallin sim`), and a raw zenoh
+ping-pong (`fallin.tools.bench.pingpong`: ping -> router -> pong -> router -> ping, the path of an observation and its command)
 with a payload the size of one observation. Both runs of a row do exactly the same ticks (lockstep is
 deterministic), unless the robots converge first.
 
@@ -26,15 +26,15 @@ import threading
 import time
 from collections.abc import Sequence
 
-from agents.wire import encode
-from tools import bench
-from tools.cli.terminal import table
-from tools.experiments.inprocess import simulate
-from tools.processes.supervisor import Child
-from tools.zenoh.signals import stop_on_signals
-from world import scenario as scenarios
-from world.monitor import Percentiles, RunSummary
-from world.world import World
+from fallin.agents.wire import encode
+from fallin.tools import bench
+from fallin.tools.cli.terminal import table
+from fallin.tools.experiments.inprocess import simulate
+from fallin.tools.processes.supervisor import Child
+from fallin.tools.zenoh.signals import stop_on_signals
+from fallin.world import scenario as scenarios
+from fallin.world.monitor import Percentiles, RunSummary
+from fallin.world.world import World
 
 DEFAULT_ROBOTS = (4, 16, 64)
 RUN_TIMEOUT = 900.0
@@ -63,7 +63,7 @@ def _failed(what: str, status: int, err: str) -> None:
 
 def _pingpong(sizes: Sequence[int], count: int, stop: threading.Event) -> dict[int, dict[str, float]]:
     """size -> {median_us, p99_us} of a raw zenoh ping-pong (express off, as the world and robots publish)."""
-    argv = ["tools.bench.pingpong", "--count", str(count), "--warmup", "200", "--express", "off", "--json"]
+    argv = ["fallin.tools.bench.pingpong", "--count", str(count), "--warmup", "200", "--express", "off", "--json"]
     status, out, err = _child([*argv, "--sizes", ",".join(map(str, sizes))], stop)
     rows = {}
     if status != 0 and not stop.is_set():
@@ -87,7 +87,7 @@ def measure(n: int, args: argparse.Namespace, stop: threading.Event) -> dict | N
 
     with tempfile.TemporaryDirectory(prefix="fallin-bench-") as tmp:
         stats_path = os.path.join(tmp, "stats.json")
-        argv = ["tools.cli", "run", "--scenario", "random", "--robots", str(n), "--seed", str(args.seed)]
+        argv = ["fallin.tools.cli", "run", "--scenario", "random", "--robots", str(n), "--seed", str(args.seed)]
         argv += ["--profile", args.profile, "--max-time", repr(max_time), "--clock", "lockstep", "--json"]
         argv += ["--start-timeout", "300", "--stats", stats_path]
         status, out, err = _child(argv, stop)
@@ -183,7 +183,9 @@ def run(args: argparse.Namespace) -> int:
     )
     print(format_table(rows, pings))
     print("obs->cmd: measured in the world, put of a robot's observation to arrival of its command (all robots, ticks)")
-    print("ping-pong: tools.bench.pingpong, express off, payload = one observation; ping -> router -> pong -> back")
+    print(
+        "ping-pong: fallin.tools.bench.pingpong, express off, payload = one observation; ping -> router -> pong -> back"
+    )
     if not all(row["same_ticks"] for row in rows):
         print("* the in-process run converged at another tick (it should not: lockstep is deterministic)")
     if any(row["late"] for row in rows):

@@ -1,6 +1,6 @@
 """Zenoh round-trip benchmark between two processes through a fallin router.
 
-    python -m tools.bench.pingpong --count 2000
+    python -m fallin.tools.bench.pingpong --count 2000
 
 starts a router on a free 127.0.0.1 port, a `pong` process that echoes every sample it gets on
 fallin/bench/ping to fallin/bench/pong, and a `ping` process that sends one sample at a time and times the
@@ -10,8 +10,8 @@ microseconds for a small (~200 B) and a ~4 KiB payload, with and without zenoh's
 
 The roles also run on their own against any router, e.g. on two machines:
 
-    python -m tools.bench.pingpong --role pong --connect tcp/ROUTER:7447
-    python -m tools.bench.pingpong --role ping --connect tcp/ROUTER:7447 --count 5000
+    python -m fallin.tools.bench.pingpong --role pong --connect tcp/ROUTER:7447
+    python -m fallin.tools.bench.pingpong --role ping --connect tcp/ROUTER:7447 --count 5000
 
 Exit status: 0 measured, 1 a process failed or a reply timed out, 2 bad arguments.
 """
@@ -31,15 +31,15 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
-from agents.wire import Keys, Relative
-from tools import bench
-from tools.cli.errors import reported
-from tools.cli.terminal import table
-from tools.processes.supervisor import Child
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import free_port, open_session
-from tools.zenoh.signals import stop_on_signals
-from world.monitor import nearest_rank
+from fallin.agents.wire import Keys, Relative
+from fallin.tools import bench
+from fallin.tools.cli.errors import reported
+from fallin.tools.cli.terminal import table
+from fallin.tools.processes.supervisor import Child
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import free_port, open_session
+from fallin.tools.zenoh.signals import stop_on_signals
+from fallin.world.monitor import nearest_rank
 
 PING_KEY = Keys("bench").absolute(Relative.PING)
 PONG_KEY = Keys("bench").absolute(Relative.PONG)
@@ -244,17 +244,17 @@ def _orchestrate(args: argparse.Namespace) -> int:
 
 def _measure(args: argparse.Namespace, start: Callable[[str, list[str]], Child]) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = start("router", ["-m", "tools.cli.commands.router", "--listen", endpoint])
+    router = start("router", ["-m", "fallin.tools.cli.commands.router", "--listen", endpoint])
     if not router.ready(timeout=READY_TIMEOUT):
         print("bench: the router did not start", file=sys.stderr)
         return 1
-    pong = start("pong", ["-m", "tools.bench.pingpong", "--role", "pong", "--connect", endpoint])
+    pong = start("pong", ["-m", "fallin.tools.bench.pingpong", "--role", "pong", "--connect", endpoint])
     if not pong.ready(timeout=READY_TIMEOUT):
         print("bench: the pong process did not start", file=sys.stderr)
         return 1
     passed = ["--count", str(args.count), "--warmup", str(args.warmup), "--sizes", args.sizes]
     passed += ["--express", args.express, "--json-lines"]
-    ping = start("ping", ["-m", "tools.bench.pingpong", "--role", "ping", "--connect", endpoint, *passed])
+    ping = start("ping", ["-m", "fallin.tools.bench.pingpong", "--role", "ping", "--connect", endpoint, *passed])
     print(f"measuring: router pid {router.pid}, pong pid {pong.pid}, ping pid {ping.pid}", flush=True)
     first = ping.wait_for("^result ", timeout=READY_TIMEOUT + REPLY_TIMEOUT)
     # ping's own timeouts bound the wait for the rest

@@ -1,6 +1,6 @@
 """The helper processes of `fallin bench` (tools/bench/suite.py), each a role of
 
-    python -m tools.bench.probes ROLE [options]
+    python -m fallin.tools.bench.probes ROLE [options]
 
 * `loop --robots N --ticks T`: the in-process loop (world + every controller, lifelike, `random`) for T ticks;
   prints one JSON line: sim seconds per wall second, the tick's split (world step, controllers) and peak RSS.
@@ -26,21 +26,21 @@ import time
 import msgspec
 import zenoh
 
-from agents import wire
-from agents.controllers import paper as controller
-from agents.wire import Command, Keys
-from tools import bench
-from tools.cli.errors import reported
-from tools.processes.supervisor import fewer_gc_pauses
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import open_session
-from tools.zenoh.signals import stop_on_signals
-from world import scenario as scenarios
-from world.world import World
+from fallin.agents import wire
+from fallin.agents.controllers import paper as controller
+from fallin.agents.wire import Command, Keys
+from fallin.tools import bench
+from fallin.tools.cli.errors import reported
+from fallin.tools.processes.supervisor import fewer_gc_pauses
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import open_session
+from fallin.tools.zenoh.signals import stop_on_signals
+from fallin.world import scenario as scenarios
+from fallin.world.world import World
 
 
 def loop(robots: int, ticks: int, seed: int) -> dict[str, float]:
-    """Time `ticks` ticks of the in-process loop (as tools.experiments.inprocess.simulate runs it, without the
+    """Time `ticks` ticks of the in-process loop (as fallin.tools.experiments.inprocess.simulate runs it, without the
     monitor)."""
     scenario = scenarios.load("random", profile="lifelike", robots=robots, seed=seed)
     world = World(scenario)

@@ -1,6 +1,6 @@
 """The world server's publish path: what putting n observations a tick costs, three ways, through a real router.
 
-    python -m tools.bench.publish [--robots 1000] [--ticks 20] [--json]
+    python -m fallin.tools.bench.publish [--robots 1000] [--ticks 20] [--json]
 
 One process puts, a second subscribes and counts, through a `fallin router` on a free port of 127.0.0.1. The
 payload is one real lifelike observation of an n-robot world (encoded once). Each tick:
@@ -27,12 +27,12 @@ from typing import Any
 
 import zenoh
 
-from agents import wire
-from tools import bench
-from tools.processes.supervisor import Child
-from tools.zenoh.session import free_port
-from world import scenario as scenarios
-from world.world import World
+from fallin.agents import wire
+from fallin.tools import bench
+from fallin.tools.processes.supervisor import Child
+from fallin.tools.zenoh.session import free_port
+from fallin.world import scenario as scenarios
+from fallin.world.world import World
 
 COUNTER = """
 import signal, sys, zenoh
@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench: --robots must be in 1..{wire.MAX_ROBOTS}, --ticks >= 1", file=sys.stderr)
         return 2
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = Child(["-m", "tools.cli", "router", "--listen", endpoint], stderr="pipe")
+    router = Child(["-m", "fallin.tools.cli", "router", "--listen", endpoint], stderr="pipe")
     counter = None
     try:
         if router.wait_for(r"^ready\b", timeout=60) is None:

@@ -1,6 +1,6 @@
 """Does pymunk 7's `pymunk.batch` beat one Python call per body? Measured on a World-like space of n bodies.
 
-    python -m tools.bench.pymunk_batch [--n 1000] [--repeat 20] [--json]
+    python -m fallin.tools.bench.pymunk_batch [--n 1000] [--repeat 20] [--json]
 
 Rows (each against its per-body baseline, measured in the same run):
 - read poses: positions and angles of every body (the world's sensor input): a list comprehension over the
@@ -30,7 +30,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as batch
 
-from tools import bench
+from fallin.tools import bench
 
 Fields = batch.BodyFields
 

@@ -1,6 +1,6 @@
 """Recorder throughput benchmark: the highest message rate `fallin record` keeps without losing a message.
 
-    python -m tools.bench.record [--robots 64] [--seconds 3] [--rates 10,20,40] [--json]
+    python -m fallin.tools.bench.record [--robots 64] [--seconds 3] [--rates 10,20,40] [--json]
 
 starts a router on a free 127.0.0.1 port and, for each rate (ticks per second), a `fallin record` process and
 a publisher process that sends a run's traffic for that many robots: per tick, one observation per robot
@@ -15,7 +15,7 @@ the highest rate sustained without loss.
 
 The publisher also runs on its own (the tests use it):
 
-    python -m tools.bench.record publish --run R --robots N --tick-rate HZ --ticks T [--finish] [--token]
+    python -m fallin.tools.bench.record publish --run R --robots N --tick-rate HZ --ticks T [--finish] [--token]
         [zenoh flags]
 
 It prints `ready` once every key has a matching subscriber, then `sent {json}` (counts per key) when done, and
@@ -38,17 +38,17 @@ from pathlib import Path
 
 import zenoh
 
-from agents import wire
-from agents.wire import Command, Event, Fiducial, Keys, LaserScan, Observation, RobotTruth, Status, WorldState
-from tools.bench.pingpong import _wait_matching
-from tools.cli.errors import reported
-from tools.cli.terminal import table
-from tools.mcap.reader import Recording
-from tools.mcap.writer import alive_topic, scene_topic
-from tools.processes.supervisor import Child
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import free_port, open_session
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents import wire
+from fallin.agents.wire import Command, Event, Fiducial, Keys, LaserScan, Observation, RobotTruth, Status, WorldState
+from fallin.tools.bench.pingpong import _wait_matching
+from fallin.tools.cli.errors import reported
+from fallin.tools.cli.terminal import table
+from fallin.tools.mcap.reader import Recording
+from fallin.tools.mcap.writer import alive_topic, scene_topic
+from fallin.tools.processes.supervisor import Child
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import free_port, open_session
+from fallin.tools.zenoh.signals import stop_on_signals
 
 READY_TIMEOUT = 30.0
 TICK = 0.1
@@ -170,7 +170,7 @@ def trial(endpoint: str, workdir: Path, robots: int, tick_rate: float, ticks: in
     path = workdir / f"{run}.mcap"
     extra = ["--queue", str(queue_size)] if queue_size else []
     recorder = Child(
-        ["-m", "tools.cli", "record", str(path), "--run", run, "--force", "--connect", endpoint, *extra],
+        ["-m", "fallin.tools.cli", "record", str(path), "--run", run, "--force", "--connect", endpoint, *extra],
         stderr="merge",
     )
     publisher = None
@@ -178,7 +178,7 @@ def trial(endpoint: str, workdir: Path, robots: int, tick_rate: float, ticks: in
         if not recorder.ready(timeout=READY_TIMEOUT):
             raise RuntimeError(f"the recorder did not start (status {recorder.poll()})")
         publisher = Child(
-            ["-m", "tools.bench.record", "publish", "--run", run, "--robots", str(robots), "--tick-rate",
+            ["-m", "fallin.tools.bench.record", "publish", "--run", run, "--robots", str(robots), "--tick-rate",
              str(tick_rate), "--ticks", str(ticks), "--finish", "--connect", endpoint],
             stderr="merge",
         )  # fmt: skip
@@ -270,7 +270,7 @@ def _sweep(endpoint: str, workdir: Path, args: argparse.Namespace) -> list[dict]
 def _orchestrate(args: argparse.Namespace) -> int:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    router = Child(["-m", "tools.cli", "router", "--listen", endpoint], stderr="merge")
+    router = Child(["-m", "fallin.tools.cli", "router", "--listen", endpoint], stderr="merge")
     try:
         if not router.ready(timeout=READY_TIMEOUT):
             print("bench record: the router did not start", file=sys.stderr)
@@ -338,7 +338,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.bench.record", description=(__doc__ or "").strip(),
+    parser = argparse.ArgumentParser(prog="python -m fallin.tools.bench.record", description=(__doc__ or "").strip(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     add_arguments(parser)
     return run(parser.parse_args(argv))

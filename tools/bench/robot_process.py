@@ -1,6 +1,6 @@
 """What one robot process of a lockstep swarm costs: resident memory, CPU and context switches per observation.
 
-    python -m tools.bench.robot_process [--robots 4] [--ticks 300] [--json]
+    python -m fallin.tools.bench.robot_process [--robots 4] [--ticks 300] [--json]
 
 It runs `fallin run --clock lockstep` (random scenario, lifelike), reads the /proc/PID/status and /proc/PID/stat
 of every robot, the world and the router while the run goes, and prints per process kind: resident memory
@@ -25,9 +25,9 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
-from tools import bench
-from tools.cli.terminal import table
-from world import scenario as scenarios
+from fallin.tools import bench
+from fallin.tools.cli.terminal import table
+from fallin.world import scenario as scenarios
 
 SAMPLE_EVERY = 0.1
 RUN_TIMEOUT = 600.0
@@ -149,7 +149,7 @@ def _median(values: Sequence[float]) -> float:
 
 def measure(robots: int, ticks: int, seed: int) -> dict | None:
     """Run the swarm and return its per-kind rows, or None if it failed."""
-    argv = [sys.executable, "-m", "tools.cli", "run", "--scenario", "random", "--profile", "lifelike"]
+    argv = [sys.executable, "-m", "fallin.tools.cli", "run", "--scenario", "random", "--profile", "lifelike"]
     argv += ["--robots", str(robots)]
     tick = scenarios.load("random", profile="lifelike", robots=robots, seed=seed).profile.world.tick
     argv += ["--seed", str(seed), "--max-time", repr(ticks * tick), "--clock", "lockstep", "--json"]

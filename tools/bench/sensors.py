@@ -1,11 +1,11 @@
 """The world's sensor phase, dense against indexed, in one process on one core.
 
-    python -m tools.bench.sensors [--sizes 10,100,256,1000] [--layouts line,spread] [--repeat 5] [--json]
+    python -m fallin.tools.bench.sensors [--sizes 10,100,256,1000] [--layouts line,spread] [--repeat 5] [--json]
 
 For each layout and n it times one tick's observations (fiducials with range, field of view, occlusion and noise,
 and the laser, turned into Observation messages) from the lifelike profile (50 m fiducial range, 180-beam 8 m
-laser): the dense n x n oracle (`world.sensors.DenseSensors`) on the layout's poses
-beside `world.indexed_sensors.sense` on the same poses; the ratio is dense / indexed. Memory is the peak
+laser): the dense n x n oracle (`fallin.world.sensors.DenseSensors`) on the layout's poses
+beside `fallin.world.indexed_sensors.sense` on the same poses; the ratio is dense / indexed. Memory is the peak
 that tracemalloc sees during one call. `same` checks that both give the same visible pairs and laser ranges.
 `arrays ms` is the indexed phase without building the Observation messages (numpy arrays out): the messages
 are the same objects on both sides, and at n = 1000 they cost more than the sensing.
@@ -34,10 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from tools import bench
-from world import indexed_sensors, keyed_noise, spatial
-from world import scenario as scenarios
-from world.sensors import DenseSensors
+from fallin.tools import bench
+from fallin.world import indexed_sensors, keyed_noise, spatial
+from fallin.world import scenario as scenarios
+from fallin.world.sensors import DenseSensors
 
 DEFAULT_SIZES = (10, 100, 256, 1000)
 DEFAULT_LAYOUTS = ("line", "spread")

@@ -7,17 +7,17 @@ Sections (`--only` takes their names):
 * `world`: the in-process loop (world + controllers, lifelike, `random`) at n = 10, 100, 1000: simulated seconds
   per wall second, the tick's split and peak RSS, one process per n. Baseline: real time at n = 10; beyond,
   n = 10's cost per robot (a loop that grows linearly in n keeps ratio 1).
-* `sensors`: the sensor phase, spatial index against the dense oracle (tools.bench.sensors), where it exists.
+* `sensors`: the sensor phase, spatial index against the dense oracle (fallin.tools.bench.sensors), where it exists.
 * `kernels`: each compiled kernel of the world (range query, occlusion, laser) against the numpy code it replaces,
-  on the same poses (tools.bench.kernels), and the kernels' compile (or cache load) time.
-* `codec`: the wire codec against the standard library's json (tools.bench.codec).
+  on the same poses (fallin.tools.bench.kernels), and the kernels' compile (or cache load) time.
+* `codec`: the wire codec against the standard library's json (fallin.tools.bench.codec).
 * `lockstep`: lockstep ticks/s across processes against in-process `simulate`, and the observation-to-command
-  round trip against a raw zenoh ping-pong (tools.bench.lockstep, which runs tools.bench.pingpong).
+  round trip against a raw zenoh ping-pong (fallin.tools.bench.lockstep, which runs fallin.tools.bench.pingpong).
 * `record`: the recorder's message rate against a bare zenoh subscriber of the same stream, flat out.
 * `memory`: VmRSS of each `fallin robot` of a small lockstep run against a bare `import zenoh, numpy` process
   with one open session.
 * `server`: the world server at n = 1000, lockstep, answered by one load-generator process
-  (tools.bench.probes loadgen), against the in-process loop at n = 1000.
+  (fallin.tools.bench.probes loadgen), against the in-process loop at n = 1000.
 
 Each benchmark runs as a child process (the distributed ones start their own router), so a missing or failing
 one gives a row "not available" with the reason instead of stopping the others. `--quick` (CI's smoke test)
@@ -38,12 +38,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tools import bench
-from tools.bench import suite_zenoh
-from tools.bench.suite_zenoh import Context, SectionError, python_json
-from tools.cli.errors import BadInput
-from tools.cli.terminal import table
-from tools.zenoh.signals import stop_on_signals
+from fallin.tools import bench
+from fallin.tools.bench import suite_zenoh
+from fallin.tools.bench.suite_zenoh import Context, SectionError, python_json
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.cli.terminal import table
+from fallin.tools.zenoh.signals import stop_on_signals
 
 Row = dict[str, Any]
 
@@ -118,7 +118,9 @@ def world_rows(plan: Plan, ctx: Context) -> list[Row]:
     """The smallest n against real time; each larger n against the smallest's cost per robot, scaled to n."""
     rows: list[Row] = []
     for n, ticks in sorted(plan.loop_ticks.items()):
-        got = python_json(["tools.bench.probes", "loop", "--robots", str(n), "--ticks", str(ticks)], 600, ctx.stop)
+        got = python_json(
+            ["fallin.tools.bench.probes", "loop", "--robots", str(n), "--ticks", str(ticks)], 600, ctx.stop
+        )
         ctx.loops[n] = got
         split = f"world {got['world_ms']:.1f} ms + controllers {got['controllers_ms']:.1f} ms a tick"
         detail = f"{ticks} ticks; {split}; peak RSS {got['peak_rss_mb']:.0f} MB"
@@ -131,7 +133,7 @@ def world_rows(plan: Plan, ctx: Context) -> list[Row]:
 
 
 def sensors_rows(plan: Plan, ctx: Context) -> list[Row]:
-    argv = ["tools.bench.sensors", "--json", "--layouts", "spread", "--repeat", str(plan.sensors_repeat)]
+    argv = ["fallin.tools.bench.sensors", "--json", "--layouts", "spread", "--repeat", str(plan.sensors_repeat)]
     got = python_json([*argv, "--sizes", ",".join(map(str, plan.sensors_sizes))], 600, ctx.stop)
     return [
         figure(
@@ -148,7 +150,7 @@ def sensors_rows(plan: Plan, ctx: Context) -> list[Row]:
 
 
 def kernels_rows(plan: Plan, ctx: Context) -> list[Row]:
-    argv = ["tools.bench.kernels", "--json", "--layouts", "line,spread", "--repeat", str(plan.sensors_repeat)]
+    argv = ["fallin.tools.bench.kernels", "--json", "--layouts", "line,spread", "--repeat", str(plan.sensors_repeat)]
     got = python_json([*argv, "--sizes", ",".join(map(str, plan.sensors_sizes))], 600, ctx.stop)
     detail = f"the same result: {{}}; compile or cache load {got['compile_s']:.2f} s"
     return [
@@ -167,7 +169,7 @@ def kernels_rows(plan: Plan, ctx: Context) -> list[Row]:
 
 def codec_rows(plan: Plan, ctx: Context) -> list[Row]:
     got = python_json(
-        ["tools.bench.codec", "--json", "--ticks", "2", "--samples", str(plan.codec_samples)], 300, ctx.stop
+        ["fallin.tools.bench.codec", "--json", "--ticks", "2", "--samples", str(plan.codec_samples)], 300, ctx.stop
     )
     return [
         figure(
@@ -183,7 +185,7 @@ def codec_rows(plan: Plan, ctx: Context) -> list[Row]:
 
 
 def lockstep_rows(plan: Plan, ctx: Context) -> list[Row]:
-    argv = ["tools.bench.lockstep", "--json", "--robots", ",".join(map(str, plan.lockstep_robots))]
+    argv = ["fallin.tools.bench.lockstep", "--json", "--robots", ",".join(map(str, plan.lockstep_robots))]
     got = python_json([*argv, "--ticks", str(plan.lockstep_ticks), "--pings", str(plan.pings)], 1800, ctx.stop)
     pings = {int(size): ping for size, ping in got["pingpong"].items()}
     rows = []
@@ -219,7 +221,7 @@ def server_rows(plan: Plan, ctx: Context) -> list[Row]:
     loop = ctx.loops.get(n)
     if loop is None:
         loop = python_json(
-            ["tools.bench.probes", "loop", "--robots", str(n), "--ticks", str(plan.server_ticks)], 600, ctx.stop
+            ["fallin.tools.bench.probes", "loop", "--robots", str(n), "--ticks", str(plan.server_ticks)], 600, ctx.stop
         )
     served = suite_zenoh.world_server(ctx, n, plan.server_ticks)
     what = f"world server ticks/s, n={n}, lockstep, load generator"

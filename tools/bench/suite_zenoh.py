@@ -11,12 +11,12 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from agents.wire import Keys
-from tools.mcap.overview import RecordingError
-from tools.mcap.reader import Recording
-from tools.processes.supervisor import Child
-from tools.zenoh.session import free_port
-from world.monitor import RunSummary
+from fallin.agents.wire import Keys
+from fallin.tools.mcap.overview import RecordingError
+from fallin.tools.mcap.reader import Recording
+from fallin.tools.processes.supervisor import Child
+from fallin.tools.zenoh.session import free_port
+from fallin.world.monitor import RunSummary
 
 READY_TIMEOUT = 60.0
 FLAT_OUT = 100_000.0
@@ -92,7 +92,7 @@ class Context:
     def endpoint(self) -> str:
         if self._endpoint is None:
             endpoint = f"tcp/127.0.0.1:{free_port()}"
-            self.start(["-m", "tools.cli", "router", "--listen", endpoint], ready=r"^ready\b")
+            self.start(["-m", "fallin.tools.cli", "router", "--listen", endpoint], ready=r"^ready\b")
             self._endpoint = endpoint
         return self._endpoint
 
@@ -101,7 +101,17 @@ def _stream(ctx: Context, run: str, robots: int, ticks: int) -> tuple[dict[str, 
     """Send `ticks` ticks of record's generated `robots`-robot traffic of run `run`, flat out, then the "finished"
     event: the publisher's report (counts per key), and the publisher, to be stopped once the sink has it all
     (it stays up until then: closing its session at once could drop the tail of its send queue)."""
-    argv = ["-m", "tools.bench.record", "publish", "--run", run, "--robots", str(robots), "--tick-rate", str(FLAT_OUT)]
+    argv = [
+        "-m",
+        "fallin.tools.bench.record",
+        "publish",
+        "--run",
+        run,
+        "--robots",
+        str(robots),
+        "--tick-rate",
+        str(FLAT_OUT),
+    ]
     publisher = ctx.start([*argv, "--ticks", str(ticks), "--finish", "--connect", ctx.endpoint])
     sent_line = publisher.wait_for("^sent ", timeout=READY_TIMEOUT + ticks, stop=ctx.stop)
     if sent_line is None:
@@ -119,7 +129,9 @@ def recorder_against_bare(ctx: Context, robots: int, ticks: int) -> dict[str, di
     """The same flat-out stream to a subscriber that only counts, then to `fallin record`: for each, the rate at
     which messages arrived (first to last arrival; the recorder's log times) and how many were lost."""
     run = f"bench-bare-{robots}"
-    sub = ctx.start(["-m", "tools.bench.probes", "subscriber", "--run", run, "--connect", ctx.endpoint], r"^ready")
+    sub = ctx.start(
+        ["-m", "fallin.tools.bench.probes", "subscriber", "--run", run, "--connect", ctx.endpoint], r"^ready"
+    )
     sent, publisher = _stream(ctx, run, robots, ticks)
     got_line = sub.wait_for("^received ", timeout=READY_TIMEOUT, stop=ctx.stop)
     publisher.stop()
@@ -130,7 +142,7 @@ def recorder_against_bare(ctx: Context, robots: int, ticks: int) -> dict[str, di
     bare = {"rate": _rate(got["messages"], got["first_ns"], got["last_ns"]), "lost": sent["messages"] - got["messages"]}
 
     run, path = f"bench-record-{robots}", ctx.workdir / "record.mcap"
-    argv = ["-m", "tools.cli", "record", str(path), "--run", run, "--force", "--connect", ctx.endpoint]
+    argv = ["-m", "fallin.tools.cli", "record", str(path), "--run", run, "--force", "--connect", ctx.endpoint]
     recorder = ctx.start(argv, ready=r"ready", stream="err")
     sent, publisher = _stream(ctx, run, robots, ticks)
     status = recorder.finish(READY_TIMEOUT, ctx.stop)
@@ -163,11 +175,11 @@ def robot_memory(ctx: Context, robots: int) -> dict[str, Any]:
     a second is over), and of a bare zenoh + numpy session."""
     run, endpoint = "bench-memory", ctx.endpoint
     bare = ctx.start(["-c", BARE_SESSION, endpoint], ready=r"^ready")
-    argv = ["-m", "tools.cli", "world", "--scenario", "random", "--robots", str(robots), "--run", run]
+    argv = ["-m", "fallin.tools.cli", "world", "--scenario", "random", "--robots", str(robots), "--run", run]
     argv += ["--clock", "realtime", "--max-time", "1000", "--start-timeout", str(READY_TIMEOUT)]
     world = ctx.start([*argv, "--connect", endpoint])
     procs = [
-        ctx.start(["-m", "tools.cli", "robot", "--run", run, "--id", str(rid), "--connect", endpoint])
+        ctx.start(["-m", "fallin.tools.cli", "robot", "--run", run, "--id", str(rid), "--connect", endpoint])
         for rid in range(1, robots + 1)
     ]
     if world.wait_for(r"run \S+ started", "err", READY_TIMEOUT, ctx.stop) is None:
@@ -189,14 +201,14 @@ def robot_memory(ctx: Context, robots: int) -> dict[str, Any]:
 
 def world_server(ctx: Context, robots: int, ticks: int) -> dict[str, Any]:
     """A lockstep world of `robots` robots, every one answered by the load generator: its ticks/s over `ticks`."""
-    from world import scenario as scenarios
+    from fallin.world import scenario as scenarios
 
     run, endpoint = f"bench-server-{robots}", ctx.endpoint
     tick = scenarios.load("random", profile="lifelike", robots=robots).profile.world.tick
-    argv = ["-m", "tools.cli", "world", "--scenario", "random", "--robots", str(robots), "--run", run, "--json"]
+    argv = ["-m", "fallin.tools.cli", "world", "--scenario", "random", "--robots", str(robots), "--run", run, "--json"]
     argv += ["--connect", endpoint, "--max-time", repr(ticks * tick), "--start-timeout", str(READY_TIMEOUT)]
     world = ctx.start([*argv, "--command-timeout", "60"])
-    argv = ["-m", "tools.bench.probes", "loadgen", "--run", run, "--robots", str(robots), "--connect", endpoint]
+    argv = ["-m", "fallin.tools.bench.probes", "loadgen", "--run", run, "--robots", str(robots), "--connect", endpoint]
     loadgen = ctx.start(argv, ready=r"^ready")
     print(
         f"fallin bench: server: the world and the load generator of {robots} robots are up", file=sys.stderr, flush=True

@@ -1,6 +1,6 @@
 """Where an in-process tick goes: the world's phases and the controllers, timed apart, at each n.
 
-    python -m tools.bench.tick_profile [--sizes 10,100,1000] [--ticks 20] [--warmup 20] [--top 0] [--json]
+    python -m fallin.tools.bench.tick_profile [--sizes 10,100,1000] [--ticks 20] [--warmup 20] [--top 0] [--json]
 
 A lifelike `random` world (seed 1) is driven by its own controllers as `fallin sim` drives it. Each phase is
 timed by wrapping the function that does it, so the figures are wall-clock medians per tick, not a profiler's:
@@ -32,12 +32,12 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from tools import bench
-from tools.bench.world_step import Driven, add_run_arguments, run_sizes
-from tools.cli.terminal import table
-from tools.processes.supervisor import fewer_gc_pauses
-from world import indexed_sensors, keyed_noise, occlusion, spatial
-from world import scenario as scenarios
+from fallin.tools import bench
+from fallin.tools.bench.world_step import Driven, add_run_arguments, run_sizes
+from fallin.tools.cli.terminal import table
+from fallin.tools.processes.supervisor import fewer_gc_pauses
+from fallin.world import indexed_sensors, keyed_noise, occlusion, spatial
+from fallin.world import scenario as scenarios
 
 PHASES = ("physics", "range query", "visibility", "occlusion", "noise", "laser", "messages", "controllers")
 WRAPPED = (

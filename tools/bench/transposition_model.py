@@ -1,6 +1,6 @@
 """How fast any controller that sorts by swapping rank neighbours' slots can be: a model, not a simulation.
 
-    python -m tools.bench.transposition_model [--sizes 8,16,32,64] [--seeds 20] [--seed-base 5001]
+    python -m fallin.tools.bench.transposition_model [--sizes 8,16,32,64] [--seeds 20] [--seed-base 5001]
                                               [--overheads 0,2,5] [--speed 1.2] [--json]
 
 The exchange controller (agents/controllers/exchange.py) sorts by odd-even transposition: at the shared instants k x 1
@@ -21,11 +21,11 @@ import json
 import statistics
 import sys
 
-from agents.controllers.exchange import DECIDE_EVERY
-from tools import bench
-from tools.cli.terminal import table
-from tools.experiments import sweep
-from world import scenario as scenarios
+from fallin.agents.controllers.exchange import DECIDE_EVERY
+from fallin.tools import bench
+from fallin.tools.cli.terminal import table
+from fallin.tools.experiments import sweep
+from fallin.world import scenario as scenarios
 
 
 def sort_time(slots: list[float], overhead: float, speed: float) -> float:

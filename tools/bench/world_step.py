@@ -1,13 +1,13 @@
 """A whole `World.step`, the bulk drive against the callback drive, in one process on one core.
 
-    python -m tools.bench.world_step [--sizes 100,1000] [--ticks 10] [--warmup 20] [--spacing 1.0] [--json]
+    python -m fallin.tools.bench.world_step [--sizes 100,1000] [--ticks 10] [--warmup 20] [--spacing 1.0] [--json]
 
 For each n, two lifelike `random` worlds with the same seed: one drives every body through a pymunk velocity
 callback (`World(bulk_drive=False)`, the baseline: how World drove before), the other drives the bodies that
 touch nobody with one `pymunk.batch` velocity write per sub-step (world/world.py's docstring). Each is driven by
 its own controllers (not timed) for `--warmup` ticks, then for `--ticks` ticks whose `step` is timed, the two
 worlds taking turns tick by tick so that a machine shared with other work slows both alike. Both read poses and
-ground truth in bulk (`world.bodies`), so the ratio is the drive's alone.
+ground truth in bulk (`fallin.world.bodies`), so the ratio is the drive's alone.
 
 Figures are medians: `step ms` the whole tick (commands, 10 physics sub-steps, sensors, ground truth), `sensors
 ms` its sensor phase, `physics ms` the rest, `x real time` the tick (0.1 s) over `step ms`, `contacts` the
@@ -27,14 +27,14 @@ import sys
 import time
 from typing import Any
 
-from agents.controllers import registry as controllers
-from agents.wire import Command
-from tools import bench
-from tools.cli.terminal import table
-from tools.processes.supervisor import fewer_gc_pauses
-from world import scenario as scenarios
-from world.scenario import Scenario
-from world.world import World
+from fallin.agents.controllers import registry as controllers
+from fallin.agents.wire import Command
+from fallin.tools import bench
+from fallin.tools.cli.terminal import table
+from fallin.tools.processes.supervisor import fewer_gc_pauses
+from fallin.world import scenario as scenarios
+from fallin.world.scenario import Scenario
+from fallin.world.world import World
 
 DRIVES = (("callbacks", False), ("bulk", True))
 

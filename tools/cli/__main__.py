@@ -1,7 +1,7 @@
-"""`python -m tools.cli ...`: the `fallin` command, for the child processes of a run (and a checkout without it)."""
+"""`python -m fallin.tools.cli ...`: the `fallin` command, for the child processes of a run (and a checkout without it)."""
 
 import sys
 
-from tools.cli.main import main
+from fallin.tools.cli.main import main
 
 sys.exit(main())

@@ -21,11 +21,11 @@ class Failed(Exception):
 
 def exit_status(error: BaseException) -> int | None:
     """2 for bad input, 1 for a failure, None for an error that is a bug (to be raised, with its traceback)."""
-    from agents.wire import WireError  # imported here: only a failing command pays for them
-    from tools.mcap.overview import RecordingError
-    from tools.zenoh.config import ZenohConfigError
-    from tools.zenoh.session import ZenohOpenError
-    from world.scenario import ScenarioError
+    from fallin.agents.wire import WireError  # imported here: only a failing command pays for them
+    from fallin.tools.mcap.overview import RecordingError
+    from fallin.tools.zenoh.config import ZenohConfigError
+    from fallin.tools.zenoh.session import ZenohOpenError
+    from fallin.world.scenario import ScenarioError
 
     if isinstance(error, BadInput | WireError | ScenarioError | ZenohConfigError | RecordingError):
         return 2

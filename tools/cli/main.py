@@ -13,57 +13,66 @@ import importlib.metadata
 import os
 import sys
 
-from tools.cli.errors import reported
+from fallin.tools.cli.errors import reported
 
 # subcommand -> (module, one-line help): the commands a user runs, then the benchmarks (listed apart in --help).
 COMMANDS: dict[str, tuple[str, str]] = {
-    "sim": ("tools.cli.commands.sim", "run a scenario: world and every controller in one process"),
-    "run": ("tools.cli.commands.run", "a whole distributed run: router, world and one process per robot"),
-    "scenarios": ("tools.cli.commands.scenarios", "list the built-in scenarios"),
-    "record": ("tools.cli.commands.record", "record a run's zenoh traffic into an MCAP file"),
-    "info": ("tools.cli.commands.info", "summarize an MCAP recording: channels, counts, rates, metadata"),
-    "cat": ("tools.cli.commands.cat", "print a recording's messages as JSON lines (keys, time window)"),
-    "filter": ("tools.cli.commands.filter", "write a recording's chosen keys and time window into a new MCAP file"),
-    "replay": ("tools.cli.commands.replay", "republish an MCAP recording with its original pacing"),
+    "sim": ("fallin.tools.cli.commands.sim", "run a scenario: world and every controller in one process"),
+    "run": ("fallin.tools.cli.commands.run", "a whole distributed run: router, world and one process per robot"),
+    "scenarios": ("fallin.tools.cli.commands.scenarios", "list the built-in scenarios"),
+    "record": ("fallin.tools.cli.commands.record", "record a run's zenoh traffic into an MCAP file"),
+    "info": ("fallin.tools.cli.commands.info", "summarize an MCAP recording: channels, counts, rates, metadata"),
+    "cat": ("fallin.tools.cli.commands.cat", "print a recording's messages as JSON lines (keys, time window)"),
+    "filter": (
+        "fallin.tools.cli.commands.filter",
+        "write a recording's chosen keys and time window into a new MCAP file",
+    ),
+    "replay": ("fallin.tools.cli.commands.replay", "republish an MCAP recording with its original pacing"),
     "analyze": (
-        "tools.cli.commands.analyze",
+        "fallin.tools.cli.commands.analyze",
         "analyze recorded runs: sorted, convergence, paths; the paper's Fig. 4 plots",
     ),
-    "view": ("tools.cli.commands.view", "serve a run live to Foxglove over its WebSocket protocol"),
+    "view": ("fallin.tools.cli.commands.view", "serve a run live to Foxglove over its WebSocket protocol"),
     "sweep": (
-        "tools.cli.commands.sweep",
+        "fallin.tools.cli.commands.sweep",
         "run a scenario over many seeds and settings, in worker processes or on Dask",
     ),
     "sensitivity": (
-        "tools.cli.commands.sensitivity",
+        "fallin.tools.cli.commands.sensitivity",
         "each controller's success and time against each field error's magnitude, in worker processes",
     ),
-    "router": ("tools.cli.commands.router", "run the zenoh router every fallin process connects to"),
-    "world": ("tools.cli.commands.world", "run the world of a distributed run (robots join over zenoh)"),
-    "robot": ("tools.cli.commands.robot", "run one robot of a distributed run"),
-    "acl": ("tools.cli.commands.acl", "generate zenoh access-control, user/password (and TLS) configs for a swarm"),
+    "router": ("fallin.tools.cli.commands.router", "run the zenoh router every fallin process connects to"),
+    "world": ("fallin.tools.cli.commands.world", "run the world of a distributed run (robots join over zenoh)"),
+    "robot": ("fallin.tools.cli.commands.robot", "run one robot of a distributed run"),
+    "acl": (
+        "fallin.tools.cli.commands.acl",
+        "generate zenoh access-control, user/password (and TLS) configs for a swarm",
+    ),
     "conformance": (
-        "tools.cli.commands.conformance",
+        "fallin.tools.cli.commands.conformance",
         "check a robot process, in any language, against the wire contract",
     ),
     "controller-check": (
-        "tools.cli.commands.controller_check",
+        "fallin.tools.cli.commands.controller_check",
         "check a controller (built in, a plugin, module:NAME) against the controller contract",
     ),
     "new-controller": (
-        "tools.cli.commands.new_controller",
+        "fallin.tools.cli.commands.new_controller",
         "write a controller package of your own: one controller, its test and its entry point",
     ),
-    "schemas": ("tools.cli.commands.schemas", "write the JSON Schema of every wire message into a directory"),
-    "sorter": ("tools.cli.commands.sorter", "integrate the Toda / double-bracket sorter (Eq. 3-4, Fig. 2)"),
+    "schemas": ("fallin.tools.cli.commands.schemas", "write the JSON Schema of every wire message into a directory"),
+    "sorter": ("fallin.tools.cli.commands.sorter", "integrate the Toda / double-bracket sorter (Eq. 3-4, Fig. 2)"),
 }
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "bench": (
-        "tools.cli.commands.bench",
+        "fallin.tools.cli.commands.bench",
         "every benchmark in one table, each figure beside its baseline (--quick: CI)",
     ),
-    "bench-pingpong": ("tools.bench.pingpong", "zenoh round-trip benchmark: router + ping + pong processes"),
-    "bench-record": ("tools.bench.record", "recorder throughput benchmark: router + recorder + publisher processes"),
+    "bench-pingpong": ("fallin.tools.bench.pingpong", "zenoh round-trip benchmark: router + ping + pong processes"),
+    "bench-record": (
+        "fallin.tools.bench.record",
+        "recorder throughput benchmark: router + recorder + publisher processes",
+    ),
 }
 SUBCOMMANDS: dict[str, tuple[str, str]] = {**COMMANDS, **BENCHMARKS}
 

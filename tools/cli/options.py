@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from tools.cli.outputs import add_force_argument
-from world import scenario as scenarios
-from world.clocks import CLOCKS
+from fallin.tools.cli.outputs import add_force_argument
+from fallin.world import scenario as scenarios
+from fallin.world.clocks import CLOCKS
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:

@@ -11,7 +11,7 @@ import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from tools.cli.errors import BadInput
+from fallin.tools.cli.errors import BadInput
 
 PathLike = str | os.PathLike[str]
 

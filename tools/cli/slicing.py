@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import argparse
 
-from tools.cli.errors import BadInput
-from tools.mcap.select import KeySelection, SelectionError, TimeWindow
-from tools.mcap.slicing import Slice
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.mcap.select import KeySelection, SelectionError, TimeWindow
+from fallin.tools.mcap.slicing import Slice
 
 
 def add_slice_arguments(parser: argparse.ArgumentParser) -> None:

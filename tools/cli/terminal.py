@@ -7,9 +7,9 @@ import time
 from collections.abc import Iterable, Sequence
 from typing import TextIO
 
-from agents.wire import WorldState
-from world.monitor import ConvergenceMonitor, RunSummary, inversions
-from world.scenario import Scenario
+from fallin.agents.wire import WorldState
+from fallin.world.monitor import ConvergenceMonitor, RunSummary, inversions
+from fallin.world.scenario import Scenario
 
 
 class StatusLine:
@@ -41,7 +41,7 @@ class StatusLine:
 
 class Progress(StatusLine):
     """The status line of a run: time, inversions, robots moving, collisions. It is a tick hook
-    (`world.loop.TickHook`); it is also a stream for log lines, which it writes on a line of their own."""
+    (`fallin.world.loop.TickHook`); it is also a stream for log lines, which it writes on a line of their own."""
 
     def __init__(self, scenario: Scenario, stream: TextIO = sys.stderr, interval: float = 0.25) -> None:
         super().__init__(stream, interval)

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import zenoh
 
-from agents.claims import BAD_REQUEST, FULL, UNKNOWN_ROBOT, refusal
-from agents.wire import (
+from fallin.agents.claims import BAD_REQUEST, FULL, UNKNOWN_ROBOT, refusal
+from fallin.agents.wire import (
     ClaimReply,
     ClaimRequest,
     Command,
@@ -36,12 +36,19 @@ from agents.wire import (
     encode,
     params_to_dict,
 )
-from tools.conformance.rules import BAD_TICK, RuleResult, Trace, bad_observations, judge
-from tools.processes.supervisor import Child, child_environment, speaker
-from tools.zenoh.config import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG, ZenohSettings, config_from_settings
-from tools.zenoh.session import free_port
-from world import scenario as scenarios
-from world.world import World
+from fallin.tools.conformance.rules import BAD_TICK, RuleResult, Trace, bad_observations, judge
+from fallin.tools.processes.supervisor import Child, child_environment, speaker
+from fallin.tools.zenoh.config import (
+    ENV_CONNECT,
+    ENV_LISTEN,
+    ENV_MODE,
+    ENV_ZENOH_CONFIG,
+    ZenohSettings,
+    config_from_settings,
+)
+from fallin.tools.zenoh.session import free_port
+from fallin.world import scenario as scenarios
+from fallin.world.world import World
 
 ENV_RUN = "FALLIN_RUN"
 SCENARIO = "paper-a"

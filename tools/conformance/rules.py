@@ -13,8 +13,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from agents.params import ControllerParams
-from agents.wire import MAX_PAYLOAD, Command, Observation, Relative, encode
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import MAX_PAYLOAD, Command, Observation, Relative, encode
 
 RULES = {
     "claim": "claims an id with a valid claim_request on fallin/<run>/world/claim",
@@ -77,7 +77,7 @@ class Trace:
 
 def bad_observations(good: Observation, other_robot: int) -> list[tuple[str, bytes, int]]:
     """(label, payload, tick) of payloads that break the contract, made from the good observation `good`;
-    `other_robot` is an id that is not `good.robot`. `agents.wire.decode` refuses every one of them but "another
+    `other_robot` is an id that is not `good.robot`. `fallin.agents.wire.decode` refuses every one of them but "another
     robot's id", a valid observation on the wrong robot's key."""
     base = json.loads(encode(good))
     cases: list[tuple[str, Any]] = [

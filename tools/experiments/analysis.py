@@ -12,12 +12,12 @@ from typing import Any
 
 import numpy as np
 
-from agents import wire
-from agents.wire import Event, Keys, Status, WireError, WorldState
-from tools.mcap.parts import SplitRecording, open_run
-from tools.mcap.reader import Overview, Recording, RecordingError, status_line
-from world.monitor import ConvergenceMonitor, RunSummary, is_sorted, position_set_error
-from world.scenario import ConvergenceParams
+from fallin.agents import wire
+from fallin.agents.wire import Event, Keys, Status, WireError, WorldState
+from fallin.tools.mcap.parts import SplitRecording, open_run
+from fallin.tools.mcap.reader import Overview, Recording, RecordingError, status_line
+from fallin.world.monitor import ConvergenceMonitor, RunSummary, is_sorted, position_set_error
+from fallin.world.scenario import ConvergenceParams
 
 PLOT_WIDTH = 1000
 """Pixels per run (two graphs) across."""
@@ -102,7 +102,7 @@ def closest_approach(xy: np.ndarray, block: int = 256) -> float:
 
 
 def _convergence_params(meta: dict[str, str]) -> ConvergenceParams:
-    from world import scenario as scenarios
+    from fallin.world import scenario as scenarios
 
     name = meta.get("scenario")
     if name:

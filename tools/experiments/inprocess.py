@@ -1,7 +1,7 @@
 """The in-process loop: the world and every robot's controller, tick by tick, in one process.
 
 This is one of the two thin loops around the same `controller.step` (the other is the robot process,
-agents/robot.py), running the controller the scenario names (`agents.controllers.registry`); in lockstep the
+agents/robot.py), running the controller the scenario names (`fallin.agents.controllers.registry`); in lockstep the
 distributed run ends on exactly the floats of this one.
 """
 
@@ -11,13 +11,13 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from agents.controllers import registry as controllers
-from agents.wire import Command, Observation, WorldState
-from tools.processes.supervisor import fewer_gc_pauses
-from world.log import Log, Stream
-from world.loop import TickHook, TickLoop
-from world.monitor import RunSummary
-from world.scenario import Scenario
+from fallin.agents.controllers import registry as controllers
+from fallin.agents.wire import Command, Observation, WorldState
+from fallin.tools.processes.supervisor import fewer_gc_pauses
+from fallin.world.log import Log, Stream
+from fallin.world.loop import TickHook, TickLoop
+from fallin.world.monitor import RunSummary
+from fallin.world.scenario import Scenario
 
 # Called once per tick with what was observed, what was commanded, each robot's controller memory, and the
 # ground truth that followed.

@@ -30,12 +30,12 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from agents.controllers.contract import Controller
-from agents.params import ControllerParams
-from agents.wire import Command, Observation, Status
-from world import scenario as scenarios
-from world.loop import TickLoop
-from world.monitor import inversions
+from fallin.agents.controllers.contract import Controller
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Observation, Status
+from fallin.world import scenario as scenarios
+from fallin.world.loop import TickLoop
+from fallin.world.monitor import inversions
 
 LIMIT_SPEED = 2.0
 """Bound of |linear| and |lateral| in the action space (m/s), where the profile's own bound is looser."""

@@ -1,7 +1,7 @@
 """A sensitivity study: each controller under the `field` profile with one group of its errors scaled by each
 multiplier, every other error at its field value, over the same seeds at one n.
 
-A study is a sweep (`tools.experiments.sweep`) whose conditions are not a product of settings but one per cell
+A study is a sweep (`fallin.tools.experiments.sweep`) whose conditions are not a product of settings but one per cell
 (controller, group, multiplier): the same Spec, Job, `run_local` pool and results document, so every run carries
 the `fallin sweep` command that runs it alone again. Every group at x1 is the field profile itself, so those cells
 share one condition (the baseline), run once per controller.
@@ -18,9 +18,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from tools.experiments.sweep import Condition, Job, Spec, SweepError, format_value, results_document
-from world import scenario as scenarios
-from world.errors import ErrorParams
+from fallin.tools.experiments.sweep import Condition, Job, Spec, SweepError, format_value, results_document
+from fallin.world import scenario as scenarios
+from fallin.world.errors import ErrorParams
 
 
 @dataclass(frozen=True)

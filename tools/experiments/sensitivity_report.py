@@ -1,7 +1,7 @@
 """What a sensitivity study's runs say: its markdown table (a row per group and multiplier, per controller the
 success k/N and the median time against the physical bound) and its plot (a panel per group).
 
-Both read the results document of `tools.experiments.sensitivity.document` alone, so a file made months ago gives
+Both read the results document of `fallin.tools.experiments.sensitivity.document` alone, so a file made months ago gives
 the same table and plot as a fresh study.
 """
 
@@ -11,9 +11,9 @@ import itertools
 from collections.abc import Mapping
 from typing import Any
 
-from tools.experiments.sensitivity import BASELINE, GPS, multiple
-from tools.experiments.sweep import format_value
-from tools.experiments.sweep_report import Stats
+from fallin.tools.experiments.sensitivity import BASELINE, GPS, multiple
+from fallin.tools.experiments.sweep import format_value
+from fallin.tools.experiments.sweep_report import Stats
 
 Key = tuple[str, str, float | None]  # (controller, group, multiplier)
 

@@ -26,9 +26,9 @@ from importlib import metadata
 from multiprocessing import get_context
 from typing import Any
 
-from tools.cli.errors import BadInput
-from tools.experiments.inprocess import simulate
-from world import scenario as scenarios
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world import scenario as scenarios
 
 # Top-level scenario keys that have flags of their own (a --set of these would fight the flag).
 _FLAGGED = {"profile": "--profile", "seed": "--seed-base", "max_time": "--max-time", "random": "--robots"}

@@ -1,6 +1,6 @@
 """What a sweep's runs say: per-condition statistics, the table, two result files side by side, and the plots.
 
-Everything here reads the results document of `tools.experiments.sweep.results_document` (its runs), so a table, a
+Everything here reads the results document of `fallin.tools.experiments.sweep.results_document` (its runs), so a table, a
 comparison and a plot of a file made months ago are computed exactly as those of a fresh sweep.
 """
 
@@ -14,9 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tools.cli.terminal import table
-from tools.experiments.sweep import SweepError
-from world.monitor import nearest_rank
+from fallin.tools.cli.terminal import table
+from fallin.tools.experiments.sweep import SweepError
+from fallin.world.monitor import nearest_rank
 
 Z95 = 1.959963984540054  # the 0.975 quantile of the standard normal: a two-sided 95% interval
 

@@ -14,10 +14,10 @@ import zenoh
 from foxglove.channels import LogChannel, SceneUpdateChannel
 from foxglove.messages import Log, LogLevel, Timestamp
 
-from agents import wire
-from agents.wire import Event, Keys, Status, WireError, WorldState
-from tools.foxglove.scene import SceneTracker, scene_topic
-from tools.zenoh.session import open_session
+from fallin.agents import wire
+from fallin.agents.wire import Event, Keys, Status, WireError, WorldState
+from fallin.tools.foxglove.scene import SceneTracker, scene_topic
+from fallin.tools.zenoh.session import open_session
 
 RELAYED = ("world_state", "event", "status")
 """Wire types passed on to Foxglove as they came."""

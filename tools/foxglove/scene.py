@@ -10,7 +10,7 @@ A `foxglove.SceneUpdate` in frame "world" (x along the line, y up from it, metre
 * `start_line`: the line y = y0 the robots start on and sort back onto, across the robots' x range.
 
 The footprint and y0 come from the run's "started" event (`layout_from_event`; the world and `fallin sim
---record` put `world.scenario.drawing(scenario)` in its detail), so a live run and a replay of its recording show
+--record` put `fallin.world.scenario.drawing(scenario)` in its detail), so a live run and a replay of its recording show
 the same boxes. Before a started event has been seen (a viewer that joined a run already going), the default
 Pioneer footprint is drawn.
 
@@ -42,9 +42,9 @@ from foxglove.messages import (
     Vector3,
 )
 
-from agents import wire
-from agents.wire import Event, Keys, Observation, RobotTruth, WireError, WorldState
-from world.scenario import BodyParams
+from fallin.agents import wire
+from fallin.agents.wire import Event, Keys, Observation, RobotTruth, WireError, WorldState
+from fallin.world.scenario import BodyParams
 
 SCENE_SCHEMA = SceneUpdate.get_schema()
 """The SDK's schema of foxglove.SceneUpdate (encoding "protobuf", data a FileDescriptorSet)."""
@@ -86,7 +86,7 @@ class Layout:
 
 
 def layout_from_event(event: Event) -> Layout | None:
-    """The layout in a "started" event's detail (see `world.scenario.drawing`); None for another event, or one
+    """The layout in a "started" event's detail (see `fallin.world.scenario.drawing`); None for another event, or one
     whose detail does not carry a usable footprint (an older world)."""
     if event.kind != "started":
         return None

@@ -20,9 +20,9 @@ from pathlib import Path
 
 from mcap.records import Channel, Message
 
-from tools.mcap.overview import ChannelInfo, Overview, RecordingError
-from tools.mcap.reader import Recording
-from tools.mcap.writer import CHUNK_SIZE, METADATA_NAME, Recorder
+from fallin.tools.mcap.overview import ChannelInfo, Overview, RecordingError
+from fallin.tools.mcap.reader import Recording
+from fallin.tools.mcap.writer import CHUNK_SIZE, METADATA_NAME, Recorder
 
 PART_DIGITS = 3
 

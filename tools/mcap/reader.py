@@ -15,10 +15,10 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, DataEnd, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 
-from agents import wire
-from tools.mcap import scan
-from tools.mcap.overview import ChannelInfo, Overview, RecordingError, status_line
-from tools.mcap.writer import MAGIC, METADATA_NAME, WALL_CLOCK
+from fallin.agents import wire
+from fallin.tools.mcap import scan
+from fallin.tools.mcap.overview import ChannelInfo, Overview, RecordingError, status_line
+from fallin.tools.mcap.writer import MAGIC, METADATA_NAME, WALL_CLOCK
 
 __all__ = ["ChannelInfo", "Overview", "Recording", "RecordingError", "open_recording", "status_line"]
 

@@ -10,10 +10,10 @@ from collections.abc import Callable
 
 import zenoh
 
-from agents import wire
-from agents.wire import Event, Keys, WireError
-from tools.mcap.parts import SplitRecorder
-from tools.mcap.writer import Recorder
+from fallin.agents import wire
+from fallin.agents.wire import Event, Keys, WireError
+from fallin.tools.mcap.parts import SplitRecorder
+from fallin.tools.mcap.writer import Recorder
 
 _SAMPLE, _ALIVE, _END = 0, 1, 2
 

@@ -10,11 +10,11 @@ from dataclasses import dataclass
 
 import zenoh
 
-from agents.wire import Keys
-from tools.cli.terminal import StatusLine
-from tools.mcap.parts import SplitRecording
-from tools.mcap.reader import Recording
-from tools.mcap.writer import alive_topic, scene_topic
+from fallin.agents.wire import Keys
+from fallin.tools.cli.terminal import StatusLine
+from fallin.tools.mcap.parts import SplitRecording
+from fallin.tools.mcap.reader import Recording
+from fallin.tools.mcap.writer import alive_topic, scene_topic
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from agents import wire
+from fallin.agents import wire
 
 
 class SelectionError(ValueError):

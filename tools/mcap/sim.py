@@ -6,13 +6,13 @@ import json
 import os
 from typing import Any
 
-from agents import wire
-from agents.controllers import registry as controllers
-from agents.wire import Keys, WireError, WorldState
-from tools.cli.errors import BadInput
-from tools.mcap.writer import SIM_CLOCK, Recorder, run_metadata
-from world.monitor import RunSummary
-from world.scenario import drawing
+from fallin.agents import wire
+from fallin.agents.controllers import registry as controllers
+from fallin.agents.wire import Keys, WireError, WorldState
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.mcap.writer import SIM_CLOCK, Recorder, run_metadata
+from fallin.world.monitor import RunSummary
+from fallin.world.scenario import drawing
 
 
 def sim_time_ns(t: float) -> int:
@@ -21,7 +21,7 @@ def sim_time_ns(t: float) -> int:
 
 
 class SimRecording:
-    """Records `tools.experiments.inprocess.simulate` into `path`, as `fallin record` would record the same run over
+    """Records `fallin.tools.experiments.inprocess.simulate` into `path`, as `fallin record` would record the same run over
     zenoh: pass `start` as simulate's `on_start` and `observe` among its observers, then `finish(report)`. Every
     message is `wire.encode`d on the keys of run `run`; the clock is simulated time. It writes a "started" event
     and the initial world state first, each tick's observations, commands and statuses (log time = the

@@ -16,11 +16,11 @@ from pathlib import Path
 from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
 
-from tools.mcap.overview import Overview
-from tools.mcap.parts import SplitRecording
-from tools.mcap.reader import Recording
-from tools.mcap.select import KeySelection, TimeWindow
-from tools.mcap.writer import CHUNK_SIZE, MESSAGE_ENCODING, METADATA_NAME, versions
+from fallin.tools.mcap.overview import Overview
+from fallin.tools.mcap.parts import SplitRecording
+from fallin.tools.mcap.reader import Recording
+from fallin.tools.mcap.select import KeySelection, TimeWindow
+from fallin.tools.mcap.writer import CHUNK_SIZE, MESSAGE_ENCODING, METADATA_NAME, versions
 
 FILTER_METADATA = "fallin.filter"
 """The metadata record `fallin filter` adds: its source, keys, window and command line."""

@@ -4,14 +4,14 @@
 What a file holds
 -----------------
 * One channel per zenoh key, its topic the key itself (e.g. `fallin/<run>/robot/3/obs`, no leading slash),
-  message encoding "json", the payload exactly the bytes that travelled (`agents.wire.encode`). Each message
+  message encoding "json", the payload exactly the bytes that travelled (`fallin.agents.wire.encode`). Each message
   type has one schema, named after the type's JSON Schema title (`fallin.obs`, `fallin.world_state`, ...), schema
-  encoding "jsonschema", its data `agents.wire.schema_bytes(type)`. A key of the run that is no wire channel is
+  encoding "jsonschema", its data `fallin.agents.wire.schema_bytes(type)`. A key of the run that is no wire channel is
   still recorded, on a channel without schema.
 * Log time = when the message was received (ns since the Unix epoch; for `fallin sim --record`, the simulated
   time in ns since the start: see the metadata's `clock`). Publish time = the sender's zenoh timestamp (ns), or
   the log time when the sender put none.
-* `fallin/<run>/foxglove/scene`: a `foxglove.SceneUpdate` derived from each world state by `tools.foxglove.scene` (the
+* `fallin/<run>/foxglove/scene`: a `foxglove.SceneUpdate` derived from each world state by `fallin.tools.foxglove.scene` (the
   live view's code): every robot a box of the run's footprint (from its "started" event; the default 0.44 m x
   0.38 m Pioneer when the recording has none) in frame "world", with its id as a text label, and the start line.
   It is protobuf, with the schema Foxglove's SDK gives (schema and message encoding "protobuf"). The recorder
@@ -48,10 +48,10 @@ from typing import Any, BinaryIO
 
 from mcap.writer import CompressionType, Writer
 
-from agents import wire
-from agents.wire import Keys, WireError, WorldState
-from tools.cli.outputs import removed_on_failure
-from tools.foxglove.scene import SCENE_ENCODING, SCENE_SCHEMA, SceneTracker, scene_topic
+from fallin.agents import wire
+from fallin.agents.wire import Keys, WireError, WorldState
+from fallin.tools.cli.outputs import removed_on_failure
+from fallin.tools.foxglove.scene import SCENE_ENCODING, SCENE_SCHEMA, SceneTracker, scene_topic
 
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"

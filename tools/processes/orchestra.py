@@ -1,5 +1,5 @@
 """The processes of a one-machine run (`fallin run`): a zenoh router on a free 127.0.0.1 port, the world, one
-process per robot and, if asked, the recorder and the live view, all `python -m tools.cli ...` children in one
+process per robot and, if asked, the recorder and the live view, all `python -m fallin.tools.cli ...` children in one
 new process group. `Orchestra.play` starts them in order and waits for the world; `close` stops them in order
 (world, robots, router), killing whatever lingers past a grace period, so nothing is left behind.
 """
@@ -15,10 +15,10 @@ import sys
 import threading
 import time
 
-from tools.processes.supervisor import READY, Child, child_environment, speaker
-from tools.zenoh.config import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG
-from tools.zenoh.session import free_port
-from world import scenario as scenarios
+from fallin.tools.processes.supervisor import READY, Child, child_environment, speaker
+from fallin.tools.zenoh.config import ENV_CONNECT, ENV_LISTEN, ENV_MODE, ENV_ZENOH_CONFIG
+from fallin.tools.zenoh.session import free_port
+from fallin.world import scenario as scenarios
 
 ROUTER_READY_TIMEOUT = 20.0
 ROUTER_ATTEMPTS = 3
@@ -57,7 +57,7 @@ class Orchestra:
 
     def _spawn(self, argv: list[str], stdout: str | int | None = None, **streams) -> Child:
         return Child(
-            ["-m", "tools.cli", *argv],
+            ["-m", "fallin.tools.cli", *argv],
             stdout=stdout,
             group=self.pgid,
             env=_child_environment(),

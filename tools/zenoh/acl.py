@@ -11,9 +11,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.wire import ANY, MAX_ROBOTS, Keys, check_run
-from agents.wire import Relative as R
-from tools.zenoh.pki import Authority
+from fallin.agents.wire import ANY, MAX_ROBOTS, Keys, check_run
+from fallin.agents.wire import Relative as R
+from fallin.tools.zenoh.pki import Authority
 
 ROBOT_USERS = ("per-id", "shared", "both")
 DICTIONARY = "credentials.txt"

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import zenoh
 
-from tools.zenoh.config import clean_error, effective_settings, zenoh_config
+from fallin.tools.zenoh.config import clean_error, effective_settings, zenoh_config
 
 
 class ZenohOpenError(RuntimeError):

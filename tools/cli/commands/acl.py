@@ -66,9 +66,9 @@ import argparse
 import secrets
 from pathlib import Path
 
-from tools.cli.errors import BadInput
-from tools.cli.outputs import add_force_argument, check_outputs
-from tools.zenoh.acl import (
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.cli.outputs import add_force_argument, check_outputs
+from fallin.tools.zenoh.acl import (
     DICTIONARY,
     ROBOT_USERS,
     ROUTER_FILE,
@@ -79,7 +79,7 @@ from tools.zenoh.acl import (
     roles,
     write_configs,
 )
-from tools.zenoh.pki import Authority, PkiError
+from fallin.tools.zenoh.pki import Authority, PkiError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

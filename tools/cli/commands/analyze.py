@@ -4,14 +4,14 @@
 
 From the world-state channel (ground truth) and the robots' status channels it reports: whether the robots
 ended sorted; the convergence time (taken from the "finished" event's summary when the file has one, else
-recomputed with world.monitor's ConvergenceMonitor and the scenario's convergence parameters); how far the
+recomputed with fallin.world.monitor's ConvergenceMonitor and the scenario's convergence parameters); how far the
 final set of x positions is from the initial set (the largest difference after sorting both); collisions;
 the closest approach (centre to centre) between two robots; and per robot its path length, the time it spent in
 each controller state (from its status messages) and how many observations, commands and statuses it had.
 
 --plot draws Fig. 4's pair of graphs for a run: x against t, and y against x with disks at the ends of the
 trajectories. With two files the two runs stand side by side, as Fig. 4 sets the ideal run beside the lifelike
-one (FILE on the left, FILE2 on the right). The PNG is tools.experiments.analysis.PLOT_WIDTH x PLOT_HEIGHT pixels per
+one (FILE on the left, FILE2 on the right). The PNG is fallin.tools.experiments.analysis.PLOT_WIDTH x PLOT_HEIGHT pixels per
 run.
 
 A truncated file (its recorder was killed) is analyzed as far as it reads and said to be "incomplete".
@@ -24,9 +24,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from tools.cli.errors import BadInput
-from tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
-from tools.experiments.analysis import analyze, format_text, load, plot
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
+from fallin.tools.experiments.analysis import analyze, format_text, load, plot
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-from tools.bench import suite
+from fallin.tools.bench import suite
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

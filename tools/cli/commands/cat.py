@@ -20,9 +20,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tools.cli.slicing import add_slice_arguments, slice_from_args
-from tools.mcap.parts import open_run
-from tools.mcap.slicing import json_line
+from fallin.tools.cli.slicing import add_slice_arguments, slice_from_args
+from fallin.tools.mcap.parts import open_run
+from fallin.tools.mcap.slicing import json_line
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

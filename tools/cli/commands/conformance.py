@@ -21,11 +21,11 @@ import argparse
 import json
 import sys
 
-from agents.wire import WireError, check_run
-from tools.conformance.checker import Options, StartError, check, say
-from tools.processes.supervisor import fresh_run_name
-from tools.zenoh.config import ZenohConfigError
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents.wire import WireError, check_run
+from fallin.tools.conformance.checker import Options, StartError, check, say
+from fallin.tools.processes.supervisor import fresh_run_name
+from fallin.tools.zenoh.config import ZenohConfigError
+from fallin.tools.zenoh.signals import stop_on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -16,9 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from agents.controllers import plugins, registry
-from agents.controllers.contract import checks, controller_of, owners
-from tools.cli.errors import BadInput
+from fallin.agents.controllers import plugins, registry
+from fallin.agents.controllers.contract import checks, controller_of, owners
+from fallin.tools.cli.errors import BadInput
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

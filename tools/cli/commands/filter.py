@@ -20,11 +20,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tools.cli.errors import Failed
-from tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
-from tools.cli.slicing import add_slice_arguments, slice_from_args
-from tools.mcap.parts import open_run
-from tools.mcap.slicing import write_filtered
+from fallin.tools.cli.errors import Failed
+from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
+from fallin.tools.cli.slicing import add_slice_arguments, slice_from_args
+from fallin.tools.mcap.parts import open_run
+from fallin.tools.mcap.slicing import write_filtered
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -26,8 +26,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from tools.mcap.overview import as_dict, format_text
-from tools.mcap.parts import open_run_overview
+from fallin.tools.mcap.overview import as_dict, format_text
+from fallin.tools.mcap.parts import open_run_overview
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -12,8 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tools.cli.errors import BadInput, Failed
-from tools.plugins import template
+from fallin.tools.cli.errors import BadInput, Failed
+from fallin.tools.plugins import template
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

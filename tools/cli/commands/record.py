@@ -32,16 +32,16 @@ import contextlib
 import sys
 from pathlib import Path
 
-from agents.wire import Keys
-from tools.cli.errors import BadInput, Failed
-from tools.cli.outputs import add_force_argument, check_outputs
-from tools.mcap.parts import SplitRecorder, existing_parts, part_path
-from tools.mcap.recorder import LiveRecorder
-from tools.mcap.select import KeySelection, SelectionError
-from tools.mcap.writer import WALL_CLOCK, Recorder, run_metadata
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import open_session
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents.wire import Keys
+from fallin.tools.cli.errors import BadInput, Failed
+from fallin.tools.cli.outputs import add_force_argument, check_outputs
+from fallin.tools.mcap.parts import SplitRecorder, existing_parts, part_path
+from fallin.tools.mcap.recorder import LiveRecorder
+from fallin.tools.mcap.select import KeySelection, SelectionError
+from fallin.tools.mcap.writer import WALL_CLOCK, Recorder, run_metadata
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import open_session
+from fallin.tools.zenoh.signals import stop_on_signals
 
 DEFAULT_QUEUE = 20000
 """Samples the queue holds: ~10 s of a 64-robot run at 10 ticks/s."""

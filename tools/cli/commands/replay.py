@@ -31,15 +31,15 @@ import threading
 
 import zenoh
 
-from agents.wire import RUN_PATTERN, WireError, check_run
-from tools.cli.errors import BadInput
-from tools.mcap.parts import open_run
-from tools.mcap.reader import status_line
-from tools.mcap.replayer import Plan, Replayer
-from tools.mcap.writer import alive_topic, scene_topic
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import open_session
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents.wire import RUN_PATTERN, WireError, check_run
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.mcap.parts import open_run
+from fallin.tools.mcap.reader import status_line
+from fallin.tools.mcap.replayer import Plan, Replayer
+from fallin.tools.mcap.writer import alive_topic, scene_topic
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import open_session
+from fallin.tools.zenoh.signals import stop_on_signals
 
 REPLAY_SUFFIX = "-replay"
 

@@ -22,13 +22,13 @@ from pathlib import Path
 
 import zenoh
 
-from agents.claims import ALIVE, NOTHING_TO_DO, UNKNOWN_ROBOT, read_id_file, write_id_file
-from agents.robot import ClaimError, RobotProcess, claim
-from agents.wire import ClaimReply, Keys, check_robot_id
-from tools.cli.errors import BadInput, Failed
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import open_session
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents.claims import ALIVE, NOTHING_TO_DO, UNKNOWN_ROBOT, read_id_file, write_id_file
+from fallin.agents.robot import ClaimError, RobotProcess, claim
+from fallin.agents.wire import ClaimReply, Keys, check_robot_id
+from fallin.tools.cli.errors import BadInput, Failed
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import open_session
+from fallin.tools.zenoh.signals import stop_on_signals
 
 ENV_ID = "FALLIN_ID"
 

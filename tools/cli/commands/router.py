@@ -15,10 +15,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tools.cli.errors import exit_status
-from tools.zenoh.config import ZenohConfigError, add_zenoh_arguments, effective_settings
-from tools.zenoh.session import ZenohOpenError, open_session
-from tools.zenoh.signals import stop_on_signals
+from fallin.tools.cli.errors import exit_status
+from fallin.tools.zenoh.config import ZenohConfigError, add_zenoh_arguments, effective_settings
+from fallin.tools.zenoh.session import ZenohOpenError, open_session
+from fallin.tools.zenoh.signals import stop_on_signals
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
@@ -40,9 +40,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m tools.cli.commands.router`: the router without the `fallin` entry point (errors as `fallin
+    """`python -m fallin.tools.cli.commands.router`: the router without the `fallin` entry point (errors as `fallin
     router`)."""
-    parser = argparse.ArgumentParser(prog="python -m tools.cli.commands.router", description=(__doc__ or "").strip())
+    parser = argparse.ArgumentParser(
+        prog="python -m fallin.tools.cli.commands.router", description=(__doc__ or "").strip()
+    )
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:

@@ -8,7 +8,7 @@ world's: 0 converged sorted, 1 not (or robots never came), 2 bad input. Ctrl-C o
 first (it publishes the summary so far), then the robots, then the router; anything that lingers past a grace
 period is killed, nothing is left behind, and the exit status is 0.
 
-This command opens no zenoh session itself: it only starts and stops processes (`python -m tools.cli ...`), all
+This command opens no zenoh session itself: it only starts and stops processes (`python -m fallin.tools.cli ...`), all
 in one new process group, so a Ctrl-C at the terminal reaches this process alone and it stops the others in order.
 Several runs at once do not interfere: each has its own port and its own run name.
 
@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import argparse
 
-from agents.wire import check_run
-from tools.cli.options import add_run_arguments, add_scenario_arguments, scenario_from_args
-from tools.cli.outputs import check_outputs
-from tools.processes.orchestra import Orchestra, say
-from tools.processes.supervisor import fresh_run_name
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents.wire import check_run
+from fallin.tools.cli.options import add_run_arguments, add_scenario_arguments, scenario_from_args
+from fallin.tools.cli.outputs import check_outputs
+from fallin.tools.processes.orchestra import Orchestra, say
+from fallin.tools.processes.supervisor import fresh_run_name
+from fallin.tools.zenoh.signals import stop_on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from world import scenario as scenarios
+from fallin.world import scenario as scenarios
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -2,7 +2,7 @@
 
     fallin schemas --out docs/schemas
 
-gives docs/schemas/obs.schema.json, cmd.schema.json, ... (the schemas of `agents.wire.SCHEMAS`, the same ones a
+gives docs/schemas/obs.schema.json, cmd.schema.json, ... (the schemas of `fallin.agents.wire.SCHEMAS`, the same ones a
 recording stores beside its channels), so that a robot written in another language can generate its types from
 them. The repository holds the files this command writes (docs/schemas/); tests/test_schemas_cmd.py keeps them
 equal to the code's.
@@ -17,9 +17,9 @@ import argparse
 import json
 from pathlib import Path
 
-from agents.wire import SCHEMAS
-from tools.cli.errors import BadInput
-from tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
+from fallin.agents.wire import SCHEMAS
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
 
 SUFFIX = ".schema.json"
 

@@ -20,10 +20,10 @@ import json
 import os
 import sys
 
-from tools.cli.errors import Failed
-from tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
-from tools.cli.progress import Bar
-from tools.experiments import sensitivity, sensitivity_report, sweep, sweep_report
+from fallin.tools.cli.errors import Failed
+from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
+from fallin.tools.cli.progress import Bar
+from fallin.tools.experiments import sensitivity, sensitivity_report, sweep, sweep_report
 
 
 def _words(values: list[str] | None) -> list[str]:

@@ -7,12 +7,12 @@ from __future__ import annotations
 import argparse
 import json
 
-from tools.cli.errors import BadInput
-from tools.cli.options import add_scenario_arguments, scenario_from_args
-from tools.cli.outputs import add_force_argument, check_outputs
-from tools.cli.terminal import Progress, print_summary
-from tools.experiments.inprocess import simulate
-from world.monitor import exit_status
+from fallin.tools.cli.errors import BadInput
+from fallin.tools.cli.options import add_scenario_arguments, scenario_from_args
+from fallin.tools.cli.outputs import add_force_argument, check_outputs
+from fallin.tools.cli.terminal import Progress, print_summary
+from fallin.tools.experiments.inprocess import simulate
+from fallin.world.monitor import exit_status
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     recording = None
     if getattr(args, "record", None):
-        from tools.mcap.sim import SimRecording  # only a recording sim needs mcap
+        from fallin.tools.mcap.sim import SimRecording  # only a recording sim needs mcap
 
         force = getattr(args, "force", False)
         check_outputs(args.record, force=force)

@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from tools.cli.errors import BadInput, Failed
-from tools.experiments import sorter
+from fallin.tools.cli.errors import BadInput, Failed
+from fallin.tools.experiments import sorter
 
 
 class _BadInput(BadInput, ValueError):

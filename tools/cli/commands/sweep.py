@@ -18,11 +18,11 @@ import json
 import os
 import sys
 
-from tools.cli.errors import BadInput, Failed
-from tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
-from tools.cli.progress import Bar
-from tools.experiments import sweep, sweep_report
-from world import scenario as scenarios
+from fallin.tools.cli.errors import BadInput, Failed
+from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
+from fallin.tools.cli.progress import Bar
+from fallin.tools.experiments import sweep, sweep_report
+from fallin.world import scenario as scenarios
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -15,7 +15,7 @@ ws://HOST:PORT run R`, on stdout). Channels, named as in a recording of the run 
 
 It follows the run name, not one run: started before the run, it waits for it; the run's end leaves the last
 picture up; a new run of that name (or a `fallin replay --run R`) is drawn afresh from its "started" event, which
-also gives the body footprint (`tools.foxglove.scene.layout_from_event`). Joined after that event, it draws the default
+also gives the body footprint (`fallin.tools.foxglove.scene.layout_from_event`). Joined after that event, it draws the default
 footprint and says so. A slow or vanished WebSocket client loses messages (the SDK drops the oldest it has queued
 for that client); the zenoh side never waits for it.
 
@@ -27,11 +27,11 @@ from __future__ import annotations
 import argparse
 import math
 
-from agents.wire import WireError, check_run
-from tools.foxglove.liveview import say, serve
-from tools.zenoh.config import ZenohConfigError, add_zenoh_arguments
-from tools.zenoh.session import ZenohOpenError
-from tools.zenoh.signals import stop_on_signals
+from fallin.agents.wire import WireError, check_run
+from fallin.tools.foxglove.liveview import say, serve
+from fallin.tools.zenoh.config import ZenohConfigError, add_zenoh_arguments
+from fallin.tools.zenoh.session import ZenohOpenError
+from fallin.tools.zenoh.signals import stop_on_signals
 
 DEFAULT_PORT = 8765
 DEFAULT_SCENE_RATE = 20.0

@@ -14,15 +14,15 @@ import argparse
 import json
 import sys
 
-from agents.wire import check_run
-from tools.cli.options import add_run_arguments, add_scenario_arguments, scenario_from_args
-from tools.cli.outputs import check_outputs, removed_on_failure
-from tools.cli.terminal import Progress, print_summary
-from tools.processes.supervisor import fewer_gc_pauses
-from tools.zenoh.config import add_zenoh_arguments
-from tools.zenoh.session import open_session
-from tools.zenoh.signals import stop_on_signals
-from world.server import ServerOptions, WorldServer, write_stats
+from fallin.agents.wire import check_run
+from fallin.tools.cli.options import add_run_arguments, add_scenario_arguments, scenario_from_args
+from fallin.tools.cli.outputs import check_outputs, removed_on_failure
+from fallin.tools.cli.terminal import Progress, print_summary
+from fallin.tools.processes.supervisor import fewer_gc_pauses
+from fallin.tools.zenoh.config import add_zenoh_arguments
+from fallin.tools.zenoh.session import open_session
+from fallin.tools.zenoh.signals import stop_on_signals
+from fallin.world.server import ServerOptions, WorldServer, write_stats
 
 
 def _say(text: str) -> None:
