@@ -3,28 +3,42 @@
     import fallin
     summary = fallin.run_sim("paper-a", profile="ideal")
 
-Everything documented lives here (and the PettingZoo environment in `fallin.env`); the packages behind it
-(`agents`, `world`, `tools`) are fallin's internals. Their top-level names are generic, so `import fallin`
-first checks that they are fallin's own and not a package of yours of the same name (`fallin._names`).
+Everything documented lives here (and the PettingZoo environment in `fallin.env`); the packages behind it,
+`fallin.agents`, `fallin.world` and `fallin.tools` (the repository's folders agents/, world/, tools/), are fallin's
+internals.
 """
 
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from fallin._names import check_internal_packages
+if TYPE_CHECKING:
+    from fallin.agents.controllers.contract import Check, Controller
+    from fallin.agents.params import ControllerParams
+    from fallin.agents.wire import Command, Fiducial, LaserScan, Observation, Odometry, Status
+    from fallin.api import (
+        Recording,
+        check_controller,
+        controller,
+        load_scenario,
+        read_recording,
+        run_sim,
+        sweep,
+        sweep_table,
+    )
+    from fallin.world.monitor import RunSummary
+    from fallin.world.scenario import Scenario, ScenarioError
 
-check_internal_packages()
-
-from fallin.agents.controllers.contract import Check, Controller  # noqa: E402 - after the check, by design
-from fallin.agents.params import ControllerParams  # noqa: E402
-from fallin.agents.wire import Command, Fiducial, LaserScan, Observation, Odometry, Status  # noqa: E402
-
-# Imported on first use (PEP 562), so that a controller's `from fallin import Command, ...` costs a robot process
-# no more than the controller types, not the world, the sweeps and the recordings behind the functions.
+# Every name is imported on first use (PEP 562). Every fallin module is under this package, so each process (a
+# router, a recorder) runs this file first: it imports nothing itself. A controller's `from fallin import Command`
+# costs a robot process the controller types, not the world, the sweeps and the recordings behind the functions.
 _API = ("Recording", "check_controller", "controller", "load_scenario", "read_recording", "run_sim", "sweep")
 _LAZY = {
+    "Check": "fallin.agents.controllers.contract",
+    "Controller": "fallin.agents.controllers.contract",
+    "ControllerParams": "fallin.agents.params",
+    **dict.fromkeys(("Command", "Fiducial", "LaserScan", "Observation", "Odometry", "Status"), "fallin.agents.wire"),
     **dict.fromkeys((*_API, "sweep_table"), "fallin.api"),
     "RunSummary": "fallin.world.monitor",
     "Scenario": "fallin.world.scenario",
