@@ -1,15 +1,18 @@
 """The Python API (`import fallin`) in a fresh venv where fallin is pip-installed: the README's example runs as
-written, from a directory of the user's; and next to a user package called `tools`, which shares its name with
-one of fallin's internal packages, `import fallin` fails with one line that says so rather than deep inside."""
+written, from a directory of the user's, and beside the user's own packages called `tools`, `agents` and `world`
+(the names of the repository's folders, which install as fallin.tools, fallin.agents and fallin.world)."""
 
 from __future__ import annotations
 
+import json
 import re
+import shutil
 import subprocess
 
 import pytest
 from test_docs import readme, section
 from test_plugins import make_venv
+from zenoh_helpers import REPO_ROOT
 
 from fallin.tools.processes.supervisor import child_environment
 
@@ -45,27 +48,66 @@ def test_the_readme_api_example_runs_as_written(venv, tmp_path):
     assert (tmp_path / "ideal.mcap").stat().st_size > 0
 
 
-def test_the_api_refuses_in_one_line_next_to_a_user_package_called_tools(venv, tmp_path):
-    """A script beside its own `tools` package puts that first on sys.path: fallin's internal `tools` cannot be
-    imported under the same name in the same process, and `import fallin` says so; away from it, all is well."""
+def test_the_api_runs_beside_user_packages_called_tools_agents_and_world(venv, tmp_path):
+    """A script beside its own `tools`, `agents` and `world` packages (its directory is first on sys.path) imports
+    them and fallin in the same process, in either order: fallin's internals are fallin.tools, fallin.agents and
+    fallin.world, and claim no top-level name of their own. The README's example runs there too."""
     project = tmp_path / "project"
-    (project / "tools").mkdir(parents=True)
-    (project / "tools" / "__init__.py").write_text("")
-    (project / "tools" / "helpers.py").write_text("def double(x):\n    return 2 * x\n")
-    (project / "analysis.py").write_text("import tools.helpers\nimport fallin\nprint(tools.helpers.double(2))\n")
-    ran = python_in(venv, project, "analysis.py")
-    assert ran.returncode == 1
-    last = ran.stderr.strip().splitlines()[-1]
-    assert last.startswith("ImportError: fallin: the package 'tools' found first is ")
-    assert f"{project / 'tools' / '__init__.py'}, not fallin's" in last
-    assert "internal packages are named agents, world, tools" in last
+    for name in ("tools", "agents", "world"):
+        (project / name).mkdir(parents=True)
+        (project / name / "__init__.py").write_text("")
+        (project / name / "helpers.py").write_text(f"def name():\n    return {name!r}\n")
+    mine = "import agents.helpers, tools.helpers, world.helpers\n"
+    uses = (
+        "print(tools.helpers.name(), agents.helpers.name(), world.helpers.name(), tools.__file__)\n"
+        "print(fallin.load_scenario('paper-a').n, fallin.run_sim('paper-a', profile='ideal').sorted)\n"
+    )
+    (project / "mine_first.py").write_text(mine + "import fallin\n" + uses)
+    (project / "fallin_first.py").write_text("import fallin\n" + mine + uses)
+    for script in ("mine_first.py", "fallin_first.py"):
+        ran = python_in(venv, project, script)
+        assert ran.returncode == 0, ran.stderr[-3000:]
+        assert ran.stdout.splitlines() == [f"tools agents world {project / 'tools' / '__init__.py'}", "4 True"]
 
-    (project / "first.py").write_text("import fallin\nimport tools.helpers\n")  # fallin first: the same line
-    assert "ImportError: fallin: the package 'tools' found first" in python_in(venv, project, "first.py").stderr
+    (project / "example.py").write_text(mine + readme_example())
+    ran = python_in(venv, project, "example.py")
+    assert ran.returncode == 0, ran.stderr[-3000:]
+    assert ran.stdout.startswith("True ")
 
+
+def test_no_fallin_module_takes_a_top_level_name(venv, tmp_path):
+    """After a run and an import of every subcommand's module, every module fallin loaded is fallin or under it."""
+    code = (
+        "import importlib, sys, fallin\n"
+        "from fallin.tools.cli.main import SUBCOMMANDS\n"
+        "for module, _ in SUBCOMMANDS.values():\n"
+        "    importlib.import_module(module)\n"
+        "fallin.run_sim('paper-a', profile='ideal')\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'agents', 'world', 'tools'}))\n"
+    )
+    ran = python_in(venv, tmp_path, "-c", code)
+    assert ran.returncode == 0, ran.stderr[-3000:]
+    assert ran.stdout.strip() == "[]"
+
+
+def test_a_wheel_install_holds_the_internals_and_the_scenarios(tmp_path):
+    """`pip install .` of what docker/Dockerfile copies (a wheel, not the checkout): the packages under fallin.,
+    the console script and the built-in scenario files, run from another directory."""
+    source = tmp_path / "source"
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO_ROOT / name, source / name)
+    for name in ("agents", "world", "tools", "fallin"):
+        shutil.copytree(REPO_ROOT / name, source / name, ignore=shutil.ignore_patterns("__pycache__"))
+    python = make_venv(tmp_path / "venv", source=source, editable=False)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
-    script = "import fallin; print(fallin.load_scenario('paper-a').n, fallin.__file__)"
-    ran = python_in(venv, elsewhere, "-c", script)
-    assert ran.returncode == 0, ran.stderr
-    assert ran.stdout.startswith("4 ")
+    where = python_in(python, elsewhere, "-c", "import fallin.world.scenario as s; print(s.__file__)")
+    assert where.stdout.startswith(str(tmp_path / "venv" / "lib")), where.stderr
+    script = str(python.parent / "fallin")
+    assert python_in(script, elsewhere, "--version").stdout.startswith("fallin ")
+    listed = python_in(script, elsewhere, "scenarios").stdout.splitlines()
+    assert [line.split()[0] for line in listed] == ["paper-a", "paper-e", "paper-i", "random"]
+    ran = python_in(script, elsewhere, "sim", "--scenario", "paper-e", "--profile", "ideal", "--json")
+    assert ran.returncode == 0, ran.stderr[-3000:]
+    assert json.loads(ran.stdout)["sorted"] is True

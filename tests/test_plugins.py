@@ -25,15 +25,15 @@ PLUGIN = "sorter_plugin"
 SIM = ("--scenario", "paper-a", "--profile", "ideal")
 
 
-def make_venv(root: Path) -> Path:
-    """A venv at `root` whose dependencies are this venv's packages (a .pth), with fallin pip-installed (editable)
-    from the checkout; its python."""
+def make_venv(root: Path, source: Path = REPO_ROOT, editable: bool = True) -> Path:
+    """A venv at `root` whose dependencies are this venv's packages (a .pth), with fallin pip-installed from
+    `source` (editable, or built into a wheel and installed); its python."""
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True, timeout=60)
     python = root / "bin" / "python"
     purelib = ["-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]
     site = subprocess.run([str(python), *purelib], capture_output=True, text=True, check=True).stdout.strip()
     Path(site, "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    pip_install(python, "-e", str(REPO_ROOT))
+    pip_install(python, *(["-e"] if editable else []), str(source))
     return python
 
 
