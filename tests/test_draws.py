@@ -62,8 +62,10 @@ def test_nearest_in_front_equals_the_numpy_version() -> None:
 def test_a_robot_process_imports_no_numpy_pymunk_mcap_or_matplotlib() -> None:
     """Each of them costs a robot process megabytes that it never uses (`fallin robot`'s import chain)."""
     code = (
-        "import sys; import fallin.tools.cli.main as cli; cli.build_parser('robot'); import fallin.tools.cli.commands.robot; "
-        "print(sorted({m.split('.')[0] for m in sys.modules} & {'numpy', 'pymunk', 'mcap', 'matplotlib', 'world'}))"
+        "import sys; import fallin.tools.cli.main as cli; cli.build_parser('robot'); "
+        "import fallin.tools.cli.commands.robot; "
+        "tops = {m.split('.')[0] for m in sys.modules} | {'.'.join(m.split('.')[:2]) for m in sys.modules}; "
+        "print(sorted(tops & {'numpy', 'pymunk', 'mcap', 'matplotlib', 'fallin.world'}))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == "[]"

@@ -1,23 +1,27 @@
 """The layering of the packages, read from the source (ast), so that it stays true: agents <- world <- tools <- fallin.
 
-agents (the contract and the brain) imports nothing from world or tools; world (the engine) nothing from tools;
-none of them anything from fallin (the Python API, on top);
-no tools module imports a command module (fallin.tools.cli.commands.*) except tools/cli/main.py, the one table of
-subcommands; no two modules import each other, however indirectly (no cycle). And no module of agents, world or
-tools is longer than MAX_LINES, and no loose module sits at the top of tools/ (each belongs to a sub-package).
+The folders agents/, world/ and tools/ install as fallin.agents, fallin.world and fallin.tools (pyproject's
+package-dir), and fallin/ is the Python API on top. fallin.agents (the contract and the brain) imports nothing from
+fallin.world or fallin.tools; fallin.world (the engine) nothing from fallin.tools; none of them anything of the API
+(fallin itself, fallin.api, fallin.env); no tools module imports a command module (fallin.tools.cli.commands.*)
+except tools/cli/main.py, the one table of subcommands; no two modules import each other, however indirectly (no
+cycle). pyproject lists every package of the tree. And no module of agents, world or tools is longer than
+MAX_LINES, and no loose module sits at the top of tools/ (each belongs to a sub-package).
 """
 
 from __future__ import annotations
 
 import ast
+import tomllib
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("agents", "world", "tools", "fallin")
+# Each folder of code, and the import name its modules have.
+PACKAGES = {"agents": "fallin.agents", "world": "fallin.world", "tools": "fallin.tools", "fallin": "fallin"}
 MAX_LINES = 400
-# What each package may not import from.
+# What each folder's modules may not import from (the API is what is in fallin and in none of the three).
 FORBIDDEN = {"agents": ("world", "tools", "fallin"), "world": ("tools", "fallin"), "tools": ("fallin",)}
 
 # Known offenders: none. Add one only with the reason beside it.
@@ -31,8 +35,14 @@ def modules() -> list[Path]:
 
 
 def module_name(path: Path) -> str:
-    parts = path.relative_to(ROOT).with_suffix("").parts
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+    folder, *parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join([PACKAGES[folder], *(parts[:-1] if parts[-1] == "__init__" else parts)])
+
+
+def folder_of(name: str) -> str | None:
+    """The folder of code that holds the module called `name` (None: not fallin's)."""
+    found = [folder for folder, package in PACKAGES.items() if _within(name, package)]
+    return max(found, key=lambda folder: len(PACKAGES[folder]), default=None)
 
 
 def imported(path: Path) -> set[str]:
@@ -52,16 +62,18 @@ def imports_of(source: str, package: list[str]) -> set[str]:
             base = node.module or ""
             if node.level:
                 base = ".".join([*package[: len(package) - node.level + 1], *([base] if base else [])])
-            for (
-                alias
-            ) in node.names:  # `from fallin.tools.cli.commands import sim` imports a module, `from x import f` a name
+            # `from fallin.tools.cli.commands import sim` imports a module, `from x import f` a name.
+            for alias in node.names:
                 qualified = f"{base}.{alias.name}"
                 names.add(qualified if _is_module(qualified) else base)
     return names
 
 
 def _is_module(name: str) -> bool:
-    path = ROOT.joinpath(*name.split("."))
+    folder = folder_of(name)
+    if folder is None:
+        return False
+    path = ROOT.joinpath(folder, *name.split(".")[len(PACKAGES[folder].split(".")) :])
     return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
 
 
@@ -75,7 +87,7 @@ def upward_imports() -> set[tuple[str, str]]:
         rel = path.relative_to(ROOT).as_posix()
         top = rel.split("/")[0]
         for name in imported(path):
-            if any(_within(name, banned) for banned in FORBIDDEN.get(top, ())):
+            if folder_of(name) in FORBIDDEN.get(top, ()):
                 found.add((rel, name))
             commands = _within(name, "fallin.tools.cli.commands") and name != "fallin.tools.cli.commands"
             if top == "tools" and commands and rel != "tools/cli/main.py" and not rel.startswith("tools/cli/commands/"):
@@ -92,16 +104,39 @@ def test_the_import_reader_sees_what_a_module_imports():
             "import fallin.world.world",
             "from . import sim",
             "from ...mcap import reader",
+            "from fallin.agents import wire",
             "def f():",
-            "    from tools.run import f",
+            "    from fallin.tools.run import f",
         )
     )
-    assert imports_of(source, ["tools", "cli", "commands"]) == {
+    assert imports_of(source, ["fallin", "tools", "cli", "commands"]) == {
         "fallin.world.world",
         "fallin.tools.cli.commands.sim",
         "fallin.tools.mcap.reader",
-        "tools.run",
+        "fallin.agents.wire",
+        "fallin.tools.run",
     }
+
+
+def test_the_layers_are_told_by_import_name():
+    assert module_name(ROOT / "agents" / "wire" / "__init__.py") == "fallin.agents.wire"
+    assert module_name(ROOT / "fallin" / "api.py") == "fallin.api"
+    assert [folder_of(name) for name in ("fallin.world.scenario", "fallin.api", "fallin", "world", "msgspec")] == [
+        "world",
+        "fallin",
+        "fallin",
+        None,
+        None,
+    ]
+
+
+def test_pyproject_lists_every_package_of_the_tree():
+    """Package discovery cannot rename agents/ to fallin.agents, so pyproject lists the packages: a new one must
+    be added there, or a wheel (the Docker image) goes without it while an editable install still finds it."""
+    settings = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+    tree = {module_name(path) for path in modules() if path.name == "__init__.py"}
+    assert sorted(settings["packages"]) == sorted(tree)
+    assert {settings["package-dir"][name]: name for name in settings["package-dir"]} == PACKAGES
 
 
 def test_no_import_points_up_and_no_module_imports_a_command():
