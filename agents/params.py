@@ -18,7 +18,8 @@ class ControllerParams:
     a bad value raises ValueError naming every bad field.
     """
 
-    # Which controller runs on the robots: a name of fallin.agents.controllers.registry.CONTROLLERS ("paper": Section 4.2).
+    # Which controller runs on the robots: a name of fallin.agents.controllers.registry.CONTROLLERS
+    # ("paper": Section 4.2).
     name: str = setting("paper")
     # Where the line is and how y' is formed: y' = y - y0 + epsilon.
     y0: float = setting(0.0)
@@ -69,8 +70,8 @@ class ControllerParams:
     # K-th order Adams-Bashforth combination of its own last K desired velocities (ab2: 1.5 v_k - 0.5 v_(k-1)):
     # still local, and it keeps the ideal profile's final positions on the initial set (docs/model.md).
     integration: str = setting("euler", choices=("euler", "ab2", "ab3", "ab4"))
-    # The flow runs at gain min(1, flow_gain_min + flow_gain_rate t) (fallin.agents.controllers.multistep.flow_gain): a gain
-    # common to all robots only retimes the flow. The ideal profile ramps it (rate 0.005/s) from a start that the
+    # The flow runs at gain min(1, flow_gain_min + flow_gain_rate t) (fallin.agents.controllers.multistep.flow_gain): a
+    # gain common to all robots only retimes the flow. The ideal profile ramps it (rate 0.005/s) from a start that the
     # scenario sets from its start positions where flow_gain_min is not given (fallin.world.scenario._with_flow_gain).
     flow_gain_min: float = setting(1.0, low=0, high=1, open_low=True)
     flow_gain_rate: float = setting(0.0, low=0)

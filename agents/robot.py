@@ -5,8 +5,8 @@ the id, the run's seed and the controller parameters), then, in this order so th
 that cannot hear it yet: subscribes to its observations and to the run's events, watches the world's liveliness
 token, and declares its own token. It prints `robot <id> ready ...` on stderr once live.
 
-Each observation runs the `step` of the controller the parameters name (`fallin.agents.controllers.registry`) exactly once, in
-arrival order, starting from its `initial_memory(id, seed)`; the command goes to the world and `status(...)` to
+Each observation runs the `step` of the controller the parameters name (`fallin.agents.controllers.registry`) exactly
+once, in arrival order, starting from its `initial_memory(id, seed)`; the command goes to the world and `status(...)` to
 the robot's status key. That happens on zenoh's own receiving thread (a callback with `indirect=False`): handing
 the observation to a Python thread and on to the main thread added two thread wake-ups to every round trip. The
 other callbacks only push into a queue; the main thread pops from it with a timeout, so it notices a signal, the

@@ -3,8 +3,8 @@
     from fallin.env import parallel_env
     env = parallel_env("paper-a", profile="ideal", max_time=5.0)
 
-Spaces, reward and termination are documented in `fallin.tools.experiments.pettingzoo_env`; `env.layout.controller(policy)`
-is a policy written against the environment as a fallin controller.
+Spaces, reward and termination are documented in `fallin.tools.experiments.pettingzoo_env`;
+`env.layout.controller(policy)` is a policy written against the environment as a fallin controller.
 """
 
 from __future__ import annotations

@@ -102,8 +102,8 @@ def test_a_missing_benchmark_is_a_row_with_its_reason() -> None:
 
 
 def test_each_benchmark_entry_point_reports_a_bad_zenoh_config_as_bad_input(tmp_path: Path) -> None:
-    """The zenoh processes of the benchmarks go through fallin.tools.cli.errors.reported, as the commands do: one line naming
-    the file, exit status 2, no traceback."""
+    """The zenoh processes of the benchmarks go through fallin.tools.cli.errors.reported, as the commands do: one line
+    naming the file, exit status 2, no traceback."""
     missing = str(tmp_path / "missing.json5")
     for module, argv, prog in (
         ("fallin.tools.bench.probes", ["subscriber"], "probes"),

@@ -1,5 +1,5 @@
-"""fallin.tools.bench.kernels (each kernel beside its numpy oracle) and fallin.tools.bench.publish (the world server's put path
-through a real router to a subscriber in another process): small real runs, their tables, bad arguments."""
+"""fallin.tools.bench.kernels (each kernel beside its numpy oracle) and fallin.tools.bench.publish (the world server's
+put path through a real router to a subscriber in another process): small real runs, their tables, bad arguments."""
 
 from __future__ import annotations
 

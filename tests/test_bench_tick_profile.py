@@ -1,4 +1,5 @@
-"""fallin.tools.bench.tick_profile: the phases of a small run partition its tick, the wrappers come off, bad arguments."""
+"""fallin.tools.bench.tick_profile: the phases of a small run partition its tick, the wrappers come off, bad
+arguments."""
 
 from __future__ import annotations
 

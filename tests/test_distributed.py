@@ -47,8 +47,8 @@ RUN_TIMEOUT = 120.0
 
 
 class Proc(procs.Child):
-    """`python -m fallin.tools.cli *argv` (or `python script *argv`) supervised by tools/processes/supervisor.py (its own
-    process group, stdout and stderr each read line by line), tagged in its environment as a process of the current
+    """`python -m fallin.tools.cli *argv` (or `python script *argv`) supervised by tools/processes/supervisor.py (its
+    own process group, stdout and stderr each read line by line), tagged in its environment as a process of the current
     test."""
 
     def __init__(self, argv: list[str], tag: str, script: str | None = None) -> None:

@@ -1,5 +1,5 @@
-"""The compiled kernels (fallin.world.kernels) against the numpy code they replace, kept as their oracles: the same pairs
-with the same floats, the same visibility and the same laser ranges, bit for bit, on random layouts (lines,
+"""The compiled kernels (fallin.world.kernels) against the numpy code they replace, kept as their oracles: the same
+pairs with the same floats, the same visibility and the same laser ranges, bit for bit, on random layouts (lines,
 crowds of overlapping bodies, lattices of touching ones, sparse worlds that make the grid grow)."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""fallin.tools.processes.supervisor: fewer_gc_pauses raises the collector's threshold while a loop runs, and restores it, even
-on error."""
+"""fallin.tools.processes.supervisor: fewer_gc_pauses raises the collector's threshold while a loop runs, and restores
+it, even on error."""
 
 from __future__ import annotations
 

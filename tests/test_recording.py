@@ -1,9 +1,10 @@
 """The MCAP recorder: `fallin record` as its own process against real publishers, and tools/recording.py.
 
-Every zenoh test runs real processes (a router, the recorder, a publisher: `python -m fallin.tools.bench.record publish`,
-which puts wire-encoded messages of a run with timestamps and CongestionControl.BLOCK) over 127.0.0.1 on free
-ports, and reads the files back with mcap's own reader. Waits are on lines and process exits, never sleeps: the
-publisher ends with a "finished" event, on which the recorder finalizes and exits by itself.
+Every zenoh test runs real processes (a router, the recorder, a publisher:
+`python -m fallin.tools.bench.record publish`, which puts wire-encoded messages of a run with timestamps and
+CongestionControl.BLOCK) over 127.0.0.1 on free ports, and reads the files back with mcap's own reader. Waits are on
+lines and process exits, never sleeps: the publisher ends with a "finished" event, on which the recorder finalizes and
+exits by itself.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The indexed sensors (fallin.world.spatial, fallin.world.occlusion, fallin.world.indexed_sensors) against the dense all-pairs
-computation as the oracle, on random layouts: clusters of overlapping bodies, lines of touching bodies, robots
+"""The indexed sensors (fallin.world.spatial, fallin.world.occlusion, fallin.world.indexed_sensors) against the dense
+all-pairs computation as the oracle, on random layouts: clusters of overlapping bodies, lines of touching bodies, robots
 at exactly the range, spread swarms large enough for the grid, n = 1 and 2; and against World itself."""
 
 from __future__ import annotations

@@ -130,7 +130,8 @@ class Scenario:
 
 def drawing(scenario: Scenario) -> dict[str, Any]:
     """What a viewer needs to draw the run and cannot see in the world state: the body footprint (m) and the y
-    of the start line. The world puts it in its "started" event (`fallin.tools.foxglove.scene.layout_from_event` reads it)."""
+    of the start line. The world puts it in its "started" event (`fallin.tools.foxglove.scene.layout_from_event` reads
+    it)."""
     body = scenario.profile.body
     return {"body": {"length": body.length, "width": body.width}, "y0": scenario.y0}
 

@@ -3,9 +3,9 @@ robot, with noise and occlusion) and a laser range finder. Two implementations o
 `observe(positions, headings, tick, t) -> SensorPhase` (poses in, every robot's Observation out):
 
 * `Sensors`, what the world uses: the pairs within range from a spatial index (`fallin.world.indexed_sensors`, on
-  `fallin.world.spatial` and `fallin.world.occlusion`), so its cost grows with the neighbours a robot has, not with n^2; noise is
-  drawn only for the readings that exist, keyed by (seed, tick, viewer, target) (`fallin.world.keyed_noise`), so a
-  reading's noise does not depend on what else is seen.
+  `fallin.world.spatial` and `fallin.world.occlusion`), so its cost grows with the neighbours a robot has, not with n^2;
+  noise is drawn only for the readings that exist, keyed by (seed, tick, viewer, target) (`fallin.world.keyed_noise`),
+  so a reading's noise does not depend on what else is seen.
 * `DenseSensors`, the oracle: the same readings from dense n x n matrices, with noise from one generator stream
   (two full n x n draws a tick). The tests check that both see the same robots and the same laser ranges, with
   noise of the same distribution; `fallin bench` runs both.

@@ -6,9 +6,8 @@ their dispersal and avoidance timers and what they have learnt of their place in
 one (plus a counter that makes its random draws reproducible).
 
 Ranks and roles. Robot r (its id) seeks the place r along x, ascending. Its neighbours are r - 1 (lower) and
-r + 1 (upper). The sorter's equations are written in the reverse index (see `fallin.tools.experiments.sorter`), so in rank
-terms
-the corrected Eq. 5-9 read, with y' = y - y0 + epsilon:
+r + 1 (upper). The sorter's equations are written in the reverse index (see `fallin.tools.experiments.sorter`), so in
+rank terms the corrected Eq. 5-9 read, with y' = y - y0 + epsilon:
 
     first   (has seen only r + 1):  dx/dt = -2 y'_up^2,            y' held at 0    (Eq. 8-9)
     between (has seen both):        dx/dt = 2 (y'^2 - y'_up^2),   dy/dt = y' dx_low   (Eq. 6-7)

@@ -8,8 +8,8 @@ profile, random scenario) for --ticks ticks and reads the world's summary and it
 second of the world's loop, and the observation-to-command round trip the world measures (from the put of a
 robot's observation to the arrival of that robot's command, for every robot and tick). Beside it: the same
 scenario simulated in this process (`fallin.tools.cli.commands.sim.simulate`, the loop of `fallin sim`), and a raw zenoh
-ping-pong (`fallin.tools.bench.pingpong`: ping -> router -> pong -> router -> ping, the path of an observation and its command)
-with a payload the size of one observation. Both runs of a row do exactly the same ticks (lockstep is
+ping-pong (`fallin.tools.bench.pingpong`: ping -> router -> pong -> router -> ping, the path of an observation and its
+command) with a payload the size of one observation. Both runs of a row do exactly the same ticks (lockstep is
 deterministic), unless the robots converge first.
 
 Exit status: 0 measured, 1 a run failed, 2 bad arguments. Ctrl-C stops the current run cleanly.

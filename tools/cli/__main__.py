@@ -1,4 +1,5 @@
-"""`python -m fallin.tools.cli ...`: the `fallin` command, for the child processes of a run (and a checkout without it)."""
+"""`python -m fallin.tools.cli ...`: the `fallin` command, for the child processes of a run (and a checkout without
+it)."""
 
 import sys
 

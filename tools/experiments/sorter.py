@@ -35,8 +35,8 @@ Two integrators:
   dt = 0.005 end 13 cm off their set with AB2, 1 cm with AB4. AB3 is no better than AB2 on this flow
   (measured): its error constant on the flow's oscillating modes is as large.
 
-Every integrator takes a gain schedule (`gain_min`, `gain_rate`: `fallin.agents.controllers.multistep.flow_gain`), the one the
-ideal robots multiply their flow velocities by. A gain common to all of H's entries only retimes the flow; it
+Every integrator takes a gain schedule (`gain_min`, `gain_rate`: `fallin.agents.controllers.multistep.flow_gain`), the
+one the ideal robots multiply their flow velocities by. A gain common to all of H's entries only retimes the flow; it
 keeps a fixed-step scheme off the stiff first phase of a wide spectrum (docs/controllers.md).
 
 Robots
@@ -76,7 +76,8 @@ INTEGRATORS = ("euler", "qr", "ab2", "ab3", "ab4")
 # discarded fill-in of Q^T L Q is still ~1e-15, at 36 ~1e-12, at 120 the result is garbage; 4 leaves margin.
 _QR_MAX_SPREAD = 4.0
 
-# A step of the flow by dt at a gain (the flow's rates times the gain, see `fallin.agents.controllers.multistep.flow_gain`).
+# A step of the flow by dt at a gain (the flow's rates times the gain, see
+# `fallin.agents.controllers.multistep.flow_gain`).
 Step = Callable[[np.ndarray, np.ndarray, float, float], tuple[np.ndarray, np.ndarray]]
 
 

@@ -1,7 +1,7 @@
 """What a sweep's runs say: per-condition statistics, the table, two result files side by side, and the plots.
 
-Everything here reads the results document of `fallin.tools.experiments.sweep.results_document` (its runs), so a table, a
-comparison and a plot of a file made months ago are computed exactly as those of a fresh sweep.
+Everything here reads the results document of `fallin.tools.experiments.sweep.results_document` (its runs), so a table,
+a comparison and a plot of a file made months ago are computed exactly as those of a fresh sweep.
 """
 
 from __future__ import annotations

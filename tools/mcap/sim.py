@@ -21,8 +21,8 @@ def sim_time_ns(t: float) -> int:
 
 
 class SimRecording:
-    """Records `fallin.tools.experiments.inprocess.simulate` into `path`, as `fallin record` would record the same run over
-    zenoh: pass `start` as simulate's `on_start` and `observe` among its observers, then `finish(report)`. Every
+    """Records `fallin.tools.experiments.inprocess.simulate` into `path`, as `fallin record` would record the same run
+    over zenoh: pass `start` as simulate's `on_start` and `observe` among its observers, then `finish(report)`. Every
     message is `wire.encode`d on the keys of run `run`; the clock is simulated time. It writes a "started" event
     and the initial world state first, each tick's observations, commands and statuses (log time = the
     observations' time) and the world state after the tick, and a "finished" event carrying the summary at the

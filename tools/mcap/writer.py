@@ -11,8 +11,8 @@ What a file holds
 * Log time = when the message was received (ns since the Unix epoch; for `fallin sim --record`, the simulated
   time in ns since the start: see the metadata's `clock`). Publish time = the sender's zenoh timestamp (ns), or
   the log time when the sender put none.
-* `fallin/<run>/foxglove/scene`: a `foxglove.SceneUpdate` derived from each world state by `fallin.tools.foxglove.scene` (the
-  live view's code): every robot a box of the run's footprint (from its "started" event; the default 0.44 m x
+* `fallin/<run>/foxglove/scene`: a `foxglove.SceneUpdate` derived from each world state by `fallin.tools.foxglove.scene`
+  (the live view's code): every robot a box of the run's footprint (from its "started" event; the default 0.44 m x
   0.38 m Pioneer when the recording has none) in frame "world", with its id as a text label, and the start line.
   It is protobuf, with the schema Foxglove's SDK gives (schema and message encoding "protobuf"). The recorder
   leaves the sensors (lines of sight, laser) out of it: decoding every observation would cost it its

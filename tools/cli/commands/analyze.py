@@ -11,8 +11,8 @@ each controller state (from its status messages) and how many observations, comm
 
 --plot draws Fig. 4's pair of graphs for a run: x against t, and y against x with disks at the ends of the
 trajectories. With two files the two runs stand side by side, as Fig. 4 sets the ideal run beside the lifelike
-one (FILE on the left, FILE2 on the right). The PNG is fallin.tools.experiments.analysis.PLOT_WIDTH x PLOT_HEIGHT pixels per
-run.
+one (FILE on the left, FILE2 on the right). The PNG is fallin.tools.experiments.analysis.PLOT_WIDTH x PLOT_HEIGHT pixels
+per run.
 
 A truncated file (its recorder was killed) is analyzed as far as it reads and said to be "incomplete".
 The plot is refused if OUT.png exists (unless --force) or is one of the recordings.

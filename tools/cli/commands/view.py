@@ -15,9 +15,9 @@ ws://HOST:PORT run R`, on stdout). Channels, named as in a recording of the run 
 
 It follows the run name, not one run: started before the run, it waits for it; the run's end leaves the last
 picture up; a new run of that name (or a `fallin replay --run R`) is drawn afresh from its "started" event, which
-also gives the body footprint (`fallin.tools.foxglove.scene.layout_from_event`). Joined after that event, it draws the default
-footprint and says so. A slow or vanished WebSocket client loses messages (the SDK drops the oldest it has queued
-for that client); the zenoh side never waits for it.
+also gives the body footprint (`fallin.tools.foxglove.scene.layout_from_event`). Joined after that event, it draws the
+default footprint and says so. A slow or vanished WebSocket client loses messages (the SDK drops the oldest it has
+queued for that client); the zenoh side never waits for it.
 
 Exit status: 0 on SIGINT/SIGTERM, 1 zenoh could not open or the port is taken, 2 bad arguments.
 """
