@@ -366,8 +366,8 @@ def test_dockerfile_installs_the_project_from_the_repository():
             *sources, _ = args.split()
             copied.update(source.rstrip("/") for source in sources if not source.startswith("--"))
     project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
-    packages = project["tool"]["setuptools"]["packages"]["find"]["include"]
-    needed = {"pyproject.toml", project["project"]["readme"], *(pattern.rstrip("*") for pattern in packages)}
+    folders = project["tool"]["setuptools"]["package-dir"].values()  # fallin.agents is agents/, ...
+    needed = {"pyproject.toml", project["project"]["readme"], *folders}
     assert needed <= copied, f"the image lacks {needed - copied}"
     assert all((REPO / source).exists() for source in copied)
     runs = " ".join(args for word, args in instructions if word == "RUN")
