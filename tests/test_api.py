@@ -8,6 +8,7 @@ import json
 import re
 import shutil
 import subprocess
+import sys
 
 import pytest
 from test_docs import readme, section
@@ -111,3 +112,16 @@ def test_a_wheel_install_holds_the_internals_and_the_scenarios(tmp_path):
     ran = python_in(script, elsewhere, "sim", "--scenario", "paper-e", "--profile", "ideal", "--json")
     assert ran.returncode == 0, ran.stderr[-3000:]
     assert json.loads(ran.stdout)["sorted"] is True
+
+
+def test_import_fallin_loads_no_other_fallin_module():
+    """Every process of a run imports fallin/__init__.py before its own modules: the API's names wait for their
+    first use there, and a controller's `from fallin import Command` brings the wire types and no world."""
+    code = (
+        "import sys; import fallin; print(sorted(m for m in sys.modules if m.startswith('fallin')))\n"
+        "from fallin import Command, Observation\n"
+        "print(Command.__module__, sorted(m for m in sys.modules if m.startswith('fallin.world')))\n"
+    )
+    ran = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False)
+    assert ran.returncode == 0, ran.stderr
+    assert ran.stdout.splitlines() == ["['fallin']", "fallin.agents.wire.messages []"]
