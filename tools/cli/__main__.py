@@ -1,5 +1,4 @@
-"""`python -m fallin.tools.cli ...`: the `fallin` command, for the child processes of a run (and a checkout without
-it)."""
+"""`python -m fallin.tools.cli ...`: the `fallin` command for a run's child processes, which need no script on PATH."""
 
 import sys
 
