@@ -25,10 +25,10 @@ from packaging.requirements import Requirement  # pytest's own dependency
 
 yaml = pytest.importorskip("yaml", reason="pyyaml parses docker/compose.yaml (pip install -e '.[test]')")
 
-from agents.wire import check_run  # noqa: E402
-from tools.cli import main as cli  # noqa: E402
-from tools.zenoh.config import ENV_CONNECT, ENV_ZENOH_CONFIG, effective_settings  # noqa: E402
-from world import scenario as scenarios  # noqa: E402
+from fallin.agents.wire import check_run  # noqa: E402
+from fallin.tools.cli import main as cli  # noqa: E402
+from fallin.tools.zenoh.config import ENV_CONNECT, ENV_ZENOH_CONFIG, effective_settings  # noqa: E402
+from fallin.world import scenario as scenarios  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 DOCKER = REPO / "docker"
@@ -366,8 +366,8 @@ def test_dockerfile_installs_the_project_from_the_repository():
             *sources, _ = args.split()
             copied.update(source.rstrip("/") for source in sources if not source.startswith("--"))
     project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
-    packages = project["tool"]["setuptools"]["packages"]["find"]["include"]
-    needed = {"pyproject.toml", project["project"]["readme"], *(pattern.rstrip("*") for pattern in packages)}
+    folders = project["tool"]["setuptools"]["package-dir"].values()  # fallin.agents is agents/, ...
+    needed = {"pyproject.toml", project["project"]["readme"], *folders}
     assert needed <= copied, f"the image lacks {needed - copied}"
     assert all((REPO / source).exists() for source in copied)
     runs = " ".join(args for word, args in instructions if word == "RUN")

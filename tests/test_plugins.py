@@ -19,21 +19,21 @@ from pathlib import Path
 import pytest
 from zenoh_helpers import REPO_ROOT, fallin, fallin_child, free_port, start_router, stop
 
-from tools.plugins.template import CONTROLLER
+from fallin.tools.plugins.template import CONTROLLER
 
 PLUGIN = "sorter_plugin"
 SIM = ("--scenario", "paper-a", "--profile", "ideal")
 
 
-def make_venv(root: Path) -> Path:
-    """A venv at `root` whose dependencies are this venv's packages (a .pth), with fallin pip-installed (editable)
-    from the checkout; its python."""
+def make_venv(root: Path, source: Path = REPO_ROOT, editable: bool = True) -> Path:
+    """A venv at `root` whose dependencies are this venv's packages (a .pth), with fallin pip-installed from
+    `source` (editable, or built into a wheel and installed); its python."""
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True, timeout=60)
     python = root / "bin" / "python"
     purelib = ["-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]
     site = subprocess.run([str(python), *purelib], capture_output=True, text=True, check=True).stdout.strip()
     Path(site, "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    pip_install(python, "-e", str(REPO_ROOT))
+    pip_install(python, *(["-e"] if editable else []), str(source))
     return python
 
 
@@ -90,7 +90,7 @@ def sweep_beside_paper(name: str, out: Path, **where) -> None:
 
 def test_an_installed_plugin_sorts_in_sim_run_and_sweep_by_its_entry_point(venv, tmp_path):
     listed = subprocess.run(
-        [str(venv), "-c", "from agents.controllers import plugins; print(plugins.installed())"],
+        [str(venv), "-c", "from fallin.agents.controllers import plugins; print(plugins.installed())"],
         capture_output=True, text=True, check=True, cwd=tmp_path,
     )  # fmt: skip
     assert f"'{PLUGIN}': '{PLUGIN}.controller'" in listed.stdout

@@ -44,14 +44,14 @@ from collections.abc import Sequence
 
 from msgspec.structs import replace
 
-from agents.controllers import ladder_motion as motion
-from agents.controllers import ladder_plan as plan
-from agents.controllers import ladder_sight as sight
-from agents.controllers.kinematics import odometry_dx, wrap
-from agents.controllers.ladder_memory import LEVEL, LINE, REST, SETTLE, SWAP, Memory
-from agents.controllers.ladder_plan import EVEN, LIFT, MAX_SPACING, SEEN_RISE, TURNED, UP
-from agents.params import ControllerParams
-from agents.wire import Command, Observation, Status
+from fallin.agents.controllers import ladder_motion as motion
+from fallin.agents.controllers import ladder_plan as plan
+from fallin.agents.controllers import ladder_sight as sight
+from fallin.agents.controllers.kinematics import odometry_dx, wrap
+from fallin.agents.controllers.ladder_memory import LEVEL, LINE, REST, SETTLE, SWAP, Memory
+from fallin.agents.controllers.ladder_plan import EVEN, LIFT, MAX_SPACING, SEEN_RISE, TURNED, UP
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Observation, Status
 
 WAVE_SLACK = 0.25  # hops: a neighbour's sign is seen one or two ticks (half a hop or a hop) after its slot, and a
 # clock that reads a little off still puts it in the right one

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from msgspec import Struct
 
-from agents.controllers.ladder_plan import UP
+from fallin.agents.controllers.ladder_plan import UP
 
 LINE, SETTLE, REST, SWAP, LEVEL = ("line", "settle", "rest", "swap", "level")
 

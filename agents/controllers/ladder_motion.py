@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import math
 
-from agents.controllers import ladder_plan as plan
-from agents.controllers.kinematics import wrap
-from agents.controllers.ladder_memory import Memory
-from agents.controllers.ladder_plan import UP
-from agents.params import ControllerParams
-from agents.wire import Command, Observation
+from fallin.agents.controllers import ladder_plan as plan
+from fallin.agents.controllers.kinematics import wrap
+from fallin.agents.controllers.ladder_memory import Memory
+from fallin.agents.controllers.ladder_plan import UP
+from fallin.agents.params import ControllerParams
+from fallin.agents.wire import Command, Observation
 
 PURSUE_UNTIL = 0.3  # rad of the half turn left below which the swap runs at planned speed (pursuit is ill-posed)
 AT_REST = 0.01  # m of height error, and rad of heading error, that count as arrived
