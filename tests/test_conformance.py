@@ -74,10 +74,11 @@ def test_a_command_that_cannot_start_exits_2():
     assert (status, lines) == (2, [])
 
 
-def test_fallin_robot_passes_every_rule():
+@pytest.mark.parametrize("profile", ["lifelike", "field"])
+def test_fallin_robot_passes_every_rule(profile: str):
     # A generous command timeout: only a robot that does not answer waits for it, and a slow reply on a loaded
-    # machine must not read as a late one.
-    status, lines = conformance("--json", "--command-timeout", "10", "--", *ROBOT)
+    # machine must not read as a late one. Under field the robot observes dead-reckoned y and heading on its own clock.
+    status, lines = conformance("--json", "--profile", profile, "--command-timeout", "10", "--", *ROBOT)
     results = json.loads("\n".join(lines))
     assert [r["rule"] for r in results] == list(RULES)
     assert [r for r in results if not r["passed"]] == []

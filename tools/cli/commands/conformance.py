@@ -26,6 +26,7 @@ from fallin.tools.conformance.checker import Options, StartError, check, say
 from fallin.tools.processes.supervisor import fresh_run_name
 from fallin.tools.zenoh.config import ZenohConfigError
 from fallin.tools.zenoh.signals import stop_on_signals
+from fallin.world import scenario as scenarios
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--ticks", type=int, default=40, help="observations to send (40; at least 8)")
     parser.add_argument(
-        "--profile", choices=("lifelike", "ideal"), default="lifelike", help="the run's params (lifelike)"
+        "--profile", choices=sorted(scenarios.PROFILES), default="lifelike", help="the run's params (lifelike)"
     )
     parser.add_argument(
         "--command-timeout", type=float, default=2.0, help="seconds to wait for each command (2, as the world)"
