@@ -14,7 +14,7 @@ from fallin.agents.controllers import ladder_motion as motion
 from fallin.agents.controllers import ladder_plan as plan
 from fallin.agents.controllers import ladder_sight as sight
 from fallin.agents.params import ControllerParams
-from fallin.agents.wire import MAX_LABEL, MAX_ROBOTS, LaserScan, Observation, Status, decode, encode
+from fallin.agents.wire import MAX_LABEL, MAX_ROBOTS, Fiducial, LaserScan, Observation, Status, decode, encode
 from fallin.world import scenario as sc
 
 PIONEER = ControllerParams(name="ladder")
@@ -174,3 +174,29 @@ def test_a_stopped_robot_reports_its_problem_in_a_status_the_wire_carries() -> N
         status = ladder.status(memory, 7)
         assert decode(encode(status), Status) == status
         assert status.state == problem.partition(":")[0] and len(status.state) <= MAX_LABEL
+
+
+def _swapping(partner_at: tuple[float, float]) -> tuple[ladder.Memory, Observation]:
+    """Robot 3 two ticks into a swap to the right (slot 0 to 1, spacing 1 m) with robot 1, whose fiducial is at
+    `partner_at` (world x, y) while the robot is still at (0, 0.7) facing up."""
+    memory = replace(_resting(), phase=ladder.SWAP, side=1, slot=1.0, index=1, partner=1, target_y=0.7)
+    dx, dy = partner_at[0], partner_at[1] - 0.7
+    seen = Fiducial(id=1, range=math.hypot(dx, dy), bearing=math.atan2(dy, dx) - math.pi / 2)
+    return memory, Observation(robot=3, tick=2, t=0.2, y=0.7, heading=math.pi / 2, fiducials=(seen,))
+
+
+def test_a_swap_turns_back_when_its_partner_does_not_move() -> None:
+    first, check, last = plan.check_ticks(1.0, PIONEER)
+    assert first < check < last
+    memory, obs = _swapping((1.0, 0.7))
+    noted = ladder._checked(obs, replace(memory, phase_ticks=first), PIONEER)
+    assert noted.partner_at == pytest.approx((1.0, 0.7)) and noted.phase == ladder.SWAP
+    early = ladder._checked(obs, replace(noted, phase_ticks=check - 1), PIONEER)
+    assert early.phase == ladder.SWAP  # not judged before the check tick
+    back = ladder._checked(obs, replace(noted, phase_ticks=check), PIONEER)
+    assert (back.phase, back.slot, back.index, back.aborts) == (ladder.LEVEL, 0.0, 0, 1)
+    _, moved = _swapping((0.85, 0.4))  # the partner underneath, on its way left
+    going = ladder._checked(moved, replace(noted, phase_ticks=check), PIONEER)
+    assert (going.phase, going.partner_moved, going.aborts) == (ladder.SWAP, True, 0)
+    unseen = ladder._checked(replace(obs, fiducials=()), replace(noted, phase_ticks=check), PIONEER)
+    assert unseen.phase == ladder.SWAP  # not seen: looked for until the last check tick

@@ -25,6 +25,10 @@ runs odd-even transposition on the robots' *places*: each swap is between two ro
   instead of with every turn it makes (odd-even transposition at n = 64: a median robot's net turn is 1 half
   turn, against 31 when every swap turns clockwise). A pair's move stays between its two columns, and the pairs
   of one instant are disjoint, so no path ever meets another robot's: there is no collision avoidance to run.
+- **The partner check.** A quarter of the way into a swap a robot looks whether its partner's fiducial has moved;
+  one that has not (it missed the instant, or did not see the robot) is not swapping, and the robot turns back.
+- **Levelling.** At each instant a robot fits a line to its resting neighbours' fiducials and takes the offset
+  (its y error) and the slope (its heading error) out of what it observes (`ladder_sight.offsets`).
 - **The set.** Slots are the start line's x, spaced evenly (the robot measures the spacing at t = 0); a robot
   tracks its x by the wheel odometry and corrects it at each instant by the gaps its laser sees to its resting
   neighbours, so that the team ends on the set it started from.
