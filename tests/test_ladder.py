@@ -40,7 +40,7 @@ def test_lifelike_runs_sort_untouched_on_the_initial_set(n: int, seeds: tuple[in
         # Once every pair takes its turns, odd-even transposition sorts in n rounds (the last one's move ends
         # within the round after).
         last_ready = plan.ready_at(0, n, ControllerParams())
-        assert report["convergence_time"] <= last_ready + plan.round_time(ControllerParams()) * (n + 1), seed
+        assert report["convergence_time"] <= last_ready + plan.round_time(1.0, ControllerParams()) * (n + 1), seed
         if n == 64:  # issue 13's target: within 3x the physical bound
             assert report["convergence_time"] <= 3 * report["bound"], seed
 
@@ -110,7 +110,7 @@ def test_without_a_laser_a_robot_says_so_and_stands_still() -> None:
 
 
 def test_a_line_the_ladder_cannot_run_is_refused_when_the_scenario_loads() -> None:
-    spaced = r"evenly spaced 0.6-1.1 m apart along x \(for a 0.44 x 0.38 m body\), got gaps 1-3 m"
+    spaced = r"evenly spaced 0.6-3 m apart along x \(for a 0.44 x 0.38 m body\), got gaps 1-3 m"
     with pytest.raises(sc.ScenarioError, match=spaced):
         sc.load("paper-a", controller="ladder")  # x = 2, 6, 1, 3
     with pytest.raises(sc.ScenarioError, match=r"needs the laser"):
@@ -140,7 +140,7 @@ def test_a_pair_swaps_when_the_left_one_has_the_higher_rank() -> None:
     # Robot 2 in slot 0 at the first even instant its pair is ready (slot 0 pairs to its right): it swaps with
     # robot 1 on its right, and not with robot 3.
     params = ControllerParams(name="ladder")
-    ready, period = plan.ready_at(0, 2, params), plan.round_time(params)
+    ready, period = plan.ready_at(0, 2, params), plan.round_time(1.0, params)
     instant = math.ceil(ready / period / 2) * 2
     empty = LaserScan(angle_min=-math.pi / 2, angle_increment=math.pi / 179, range_max=8.0, ranges=(math.inf,) * 180)
     memory = ladder.Memory(robot=2, dt=0.1, spacing=1.0, index=0, from_right=1, n=2, phase=ladder.REST)

@@ -27,13 +27,13 @@ def _random(n: int = 4, **sections: dict) -> sc.Scenario:
 
 
 def test_the_pioneer_timetable_is_the_one_the_ladder_was_measured_with() -> None:
-    assert plan.hop(PIONEER) == pytest.approx(0.2) and plan.round_time(PIONEER) == pytest.approx(2.1)
+    assert plan.hop(PIONEER) == pytest.approx(0.2) and plan.round_time(1.0, PIONEER) == pytest.approx(2.1)
     assert plan.min_spacing(PIONEER) == plan.MIN_SPACING == 0.6
     # A coarser tick or a slower turn stretches the round: the half circle (pi / turn rate) in whole ticks, then
     # two ticks to square up.
-    assert plan.round_time(COARSE) == pytest.approx((math.ceil(math.pi / 1.7 / 0.2) + 2) * 0.2)
+    assert plan.round_time(1.0, COARSE) == pytest.approx((math.ceil(math.pi / 1.7 / 0.2) + 2) * 0.2)
     assert plan.hop(COARSE) == pytest.approx(0.4)
-    assert plan.round_time(SLOW_TURN) == pytest.approx((math.ceil(math.pi / 0.1) + 2) * 0.1)
+    assert plan.round_time(1.0, SLOW_TURN) == pytest.approx((math.ceil(math.pi / 0.1) + 2) * 0.1)
     # A larger body needs wider slots: two neighbours turning on the spot at once sweep their half diagonals.
     big = ControllerParams(name="ladder", body_length=0.6, body_width=0.5)
     assert plan.min_spacing(big) == pytest.approx(2 * math.hypot(0.3, 0.25) + plan.CLEARANCE)
@@ -55,7 +55,7 @@ def test_the_scenario_tells_the_controller_its_tick_body_and_drive_bounds() -> N
         ({"world": {"tick": 0.5}}, r"max_turn_rate x tick <= 0\.785 rad"),
         ({"body": {"max_turn_rate": 0.2}}, r"needs a turn sign seen within a tick"),
         ({"body": {"max_speed": 0.5}}, r"needs max_speed x tick >= 0\.08 m"),
-        ({"body": {"length": 0.8, "width": 0.7}}, r"evenly spaced 1.07-1.1 m apart along x \(for a 0.8 x 0.7 m body\)"),
+        ({"body": {"length": 0.8, "width": 0.7}}, r"evenly spaced 1.07-3 m apart along x \(for a 0.8 x 0.7 m body\)"),
     ],
     ids=["tick too coarse", "turn too slow", "drive too slow", "body too large"],
 )
@@ -65,19 +65,19 @@ def test_what_the_ladder_cannot_run_is_refused_at_load_with_the_reason(sections:
 
 
 def test_a_decision_falls_on_the_first_observation_of_an_instant_once() -> None:
-    period = plan.round_time(PIONEER)
-    assert plan.due_instant(7 * period, 6, PIONEER) == 7
+    period = plan.round_time(1.0, PIONEER)
+    assert plan.due_instant(7 * period, 6, 1.0, PIONEER) == 7
     # A tick between instants, a late or a missed observation: the next one decides, within LATE_TICKS.
-    assert plan.due_instant(7 * period + 0.1, 6, PIONEER) == 7
-    assert plan.due_instant(7 * period + plan.LATE_TICKS * 0.1, 6, PIONEER) == 7
-    assert plan.due_instant(7 * period + (plan.LATE_TICKS + 1) * 0.1, 6, PIONEER) is None
-    assert plan.due_instant(7 * period + 0.1, 7, PIONEER) is None  # decided already
+    assert plan.due_instant(7 * period + 0.1, 6, 1.0, PIONEER) == 7
+    assert plan.due_instant(7 * period + plan.LATE_TICKS * 0.1, 6, 1.0, PIONEER) == 7
+    assert plan.due_instant(7 * period + (plan.LATE_TICKS + 1) * 0.1, 6, 1.0, PIONEER) is None
+    assert plan.due_instant(7 * period + 0.1, 7, 1.0, PIONEER) is None  # decided already
     # A clock a little behind still reads the instant's own tick; one a tick behind is a tick early: not yet.
-    assert plan.due_instant(7 * period - 0.0005, 6, PIONEER) == 7
-    assert plan.due_instant(7 * period - 0.1, 6, PIONEER) is None
+    assert plan.due_instant(7 * period - 0.0005, 6, 1.0, PIONEER) == 7
+    assert plan.due_instant(7 * period - 0.1, 6, 1.0, PIONEER) is None
     # A 0.2 s tick never lands on the odd instants of a 2.1 s round; it now decides one tick after them.
-    assert plan.due_instant(2.2, 0, ControllerParams(name="ladder", tick=0.2)) is None  # round 2.4 s
-    assert plan.due_instant(4.8, 1, COARSE) == 2
+    assert plan.due_instant(2.2, 0, 1.0, ControllerParams(name="ladder", tick=0.2)) is None  # round 2.4 s
+    assert plan.due_instant(4.8, 1, 1.0, COARSE) == 2
 
 
 def _resting(index: int = 0, **fields: object) -> ladder.Memory:
@@ -86,7 +86,7 @@ def _resting(index: int = 0, **fields: object) -> ladder.Memory:
 
 
 def test_a_partner_not_seen_is_waited_for_then_passed_over_until_the_next_instant() -> None:
-    period = plan.round_time(PIONEER)
+    period = plan.round_time(1.0, PIONEER)
     first = math.ceil(plan.ready_at(0, 2, PIONEER) / period / 2) * 2  # an even instant: slot 0 pairs right
     scan = LaserScan(angle_min=-math.pi / 2, angle_increment=math.pi / 179, range_max=8.0, ranges=(math.inf,) * 180)
     obs = Observation(robot=3, tick=1, t=first * period, y=0.7, heading=math.pi / 2, laser=scan)
@@ -200,3 +200,18 @@ def test_a_swap_turns_back_when_its_partner_does_not_move() -> None:
     assert (going.phase, going.partner_moved, going.aborts) == (ladder.SWAP, True, 0)
     unseen = ladder._checked(replace(obs, fiducials=()), replace(noted, phase_ticks=check), PIONEER)
     assert unseen.phase == ladder.SWAP  # not seen: looked for until the last check tick
+
+
+def test_the_round_is_timed_for_the_line_s_own_spacing() -> None:
+    # Up to 1.41 m the half circle is bound by the turn rate (2.1 s rounds); beyond, by the top speed.
+    assert plan.round_time(0.6, PIONEER) == plan.round_time(1.4, PIONEER) == pytest.approx(2.1)
+    assert plan.round_time(2.0, PIONEER) == pytest.approx(2.9) and plan.round_time(3.0, PIONEER) == pytest.approx(4.2)
+    # Each robot rounds its measured spacing to 0.1 m: 1.99 and 2.03 keep the same instants.
+    assert plan.round_time(1.99, PIONEER) == plan.round_time(2.03, PIONEER)
+
+
+def test_a_spacing_at_a_timing_step_is_refused_and_one_beside_it_loads() -> None:
+    # 1.95 m rounds to 1.9 or 2.0 as a laser reads it a cm short or long: 2.8 s rounds or 2.9 s.
+    with pytest.raises(sc.ScenarioError, match=r"whose round is the same 0.03 m either side"):
+        _random(4, random={"count": 4, "spacing": 1.95})
+    assert _random(4, random={"count": 4, "spacing": 2.0}).profile.controller.name == "ladder"

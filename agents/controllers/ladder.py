@@ -11,7 +11,7 @@ runs odd-even transposition on the robots' *places*: each swap is between two ro
   back, and each robot turns one HOP after its right neighbour, at (n - 1 - k) * HOP. Every robot has the clock,
   so the two times give k and n. Each robot can then tell when any slot's robot surely rests square, ready
   (`ready_at`), so a pair's first swap needs no look.
-- **Rounds.** Instants j * ROUND (`ladder_plan.round_time`, from the tick and the drive's bounds). A robot decides at
+- **Rounds.** Instants j * ROUND (`ladder_plan.round_time`, from the spacing, tick and drive). A robot decides at
   the first observation at or after an instant (within LATE_TICKS: a coarse tick, a late or missed observation, a
   clock a little off). A pair swaps when the left one has the higher rank: each robot reads its neighbours' ranks
   from their fiducials, as it sees them resting in the columns beside its own since the last instant (one
@@ -227,12 +227,12 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
     higher rank. A partner not seen since the last instant is waited for until the instant is LATE_TICKS old
     (its partner, not seeing it either, lets the instant pass too)."""
     assert memory.index is not None and memory.n is not None
-    instant = plan.due_instant(obs.t, memory.decided, params)
+    instant = plan.due_instant(obs.t, memory.decided, memory.spacing, params)
     if instant is None:
         return memory
     side = 1 if (memory.index + instant) % 2 == 0 else -1
     partner = memory.index + side
-    at = instant * plan.round_time(params)
+    at = instant * plan.round_time(memory.spacing, params)
     ready = max(plan.ready_at(memory.index, memory.n, params), plan.ready_at(partner, memory.n, params))
     if not 0 <= partner < memory.n or at < ready - params.tick / 2:
         return replace(memory, decided=instant, left_id=None, right_id=None)

@@ -3,7 +3,8 @@ footprint and the drive's bounds (`ControllerParams.tick`, `body_length`, `body_
 `max_turn_rate`, which the scenario copies from its [world] and [body]). Every robot computes the same
 timetable from the same parameters, so the instants it keeps need no message. With the lifelike profile's
 Pioneer (tick 0.1 s, 0.44 x 0.38 m, 1.2 m/s, 1.7 rad/s) the values are the ones the ladder was measured with:
-HOP 0.2 s, ROUND 2.1 s, slots 0.6-1.1 m apart.
+HOP 0.2 s, ROUND 2.1 s for slots 0.6-1.4 m apart (the half circle is bound by the turn rate up to 1.41 m, by the
+top speed beyond: 2.9 s at 2 m, 4.2 s at 3 m).
 
 Which start lines and parameters cannot run the scheme is said here too (`line_problems`), so that the
 scenario refuses them at load instead of starting a run whose robots then collide or stand still.
@@ -27,7 +28,10 @@ TURN_SEEN = 0.02  # m a neighbour's near face must come closer to count as turne
 SIGN_SLOTS = 2  # wave slots from a robot's last sign to its settling: the turn and its undoing take one each
 SETTLE = 0.5  # s from a robot's last wave sign to its first swap: squaring up after the turn sign, with margin
 MIN_SPACING = 0.6  # m: the least spacing, for a body no larger than the Pioneer
-MAX_SPACING = 1.1  # m: the widest spacing a round is timed for
+MAX_SPACING = 3.0  # m: the widest spacing (the laser, 8 m, sees two columns over; a swap's half circle 4.7 m)
+TIMING_STEP = 0.1  # m: every robot times its rounds for its measured spacing rounded to this, so that two robots
+# whose lasers read the spacing a little differently keep the same instants
+TIMING_MARGIN = 0.03  # m: a line this close to where the rounded spacing changes the round is refused
 CLEARANCE = 0.01  # m between two neighbours' bodies turning on the spot at once
 EVEN = 0.05  # m: the largest difference between two gaps of the start line (every swap moves one spacing)
 TURNED = 0.05  # rad off +y at the start that a robot refuses
@@ -65,16 +69,18 @@ def check_ticks(spacing: float, params: ControllerParams) -> tuple[int, int, int
     return LATE_TICKS, check, check + LATE_TICKS
 
 
-def round_time(params: ControllerParams) -> float:
-    """Seconds between swap instants: the half circle at the widest spacing, then squaring up."""
-    return (arc_ticks(MAX_SPACING, params) + SQUARE_TICKS) * params.tick
+def round_time(spacing: float, params: ControllerParams) -> float:
+    """Seconds between swap instants on a line `spacing` apart: the half circle at the top of its TIMING_STEP,
+    then squaring up."""
+    timed = (math.floor(spacing / TIMING_STEP + 0.5) + 0.5) * TIMING_STEP
+    return (arc_ticks(timed, params) + SQUARE_TICKS) * params.tick
 
 
-def due_instant(t: float, decided: int, params: ControllerParams) -> int | None:
+def due_instant(t: float, decided: int, spacing: float, params: ControllerParams) -> int | None:
     """The swap instant a robot at time `t` decides at, if any: the latest instant at or before `t`, once, and
     only within LATE_TICKS of it. A tick that falls between instants (a coarse tick, a late or missed
     observation, a clock a little off) decides at the first observation after the instant."""
-    period = round_time(params)
+    period = round_time(spacing, params)
     slack = params.tick / 2  # a clock a little ahead or behind reads the instant's own tick
     instant = math.floor((t + slack) / period)
     if instant <= decided or t - instant * period > LATE_TICKS * params.tick + slack:
@@ -111,13 +117,22 @@ def line_problems(xs: Sequence[float], headings: Sequence[float], laser: bool, p
     low = min_spacing(params)
     if gaps and (max(gaps) - min(gaps) > EVEN or not supported(min(gaps), params) or not supported(max(gaps), params)):
         problems.append(
-            f"controller ladder needs robots evenly spaced {low:.3g}-{MAX_SPACING} m apart along x (for a "
+            f"controller ladder needs robots evenly spaced {low:.3g}-{MAX_SPACING:g} m apart along x (for a "
             f"{params.body_length:.3g} x {params.body_width:.3g} m body), got gaps {min(gaps):.3g}-{max(gaps):.3g} m"
         )
     if any(abs(wrap(heading - UP)) > TURNED for heading in headings):
         problems.append("controller ladder needs every robot facing +y (heading 90) at the start")
+    if gaps and _timing_ambiguous(sum(gaps) / len(gaps), params):
+        problems.append(
+            f"controller ladder needs a spacing whose round is the same {TIMING_MARGIN} m either side (each robot "
+            f"measures it), got {sum(gaps) / len(gaps):.3g} m: move the line a few cm"
+        )
     problems.extend(_drive_problems(params))
     return problems
+
+
+def _timing_ambiguous(spacing: float, params: ControllerParams) -> bool:
+    return round_time(spacing - TIMING_MARGIN, params) != round_time(spacing + TIMING_MARGIN, params)
 
 
 def turn_seen(params: ControllerParams) -> float:
