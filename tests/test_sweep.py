@@ -1,6 +1,7 @@
 """`fallin sweep`: its statistics on numbers worked out by hand, a tiny real sweep through the CLI (results file,
 plot, rerun recipe, --compare), its refusals of bad input, and the Dask path equal to the local one."""
 
+import argparse
 import json
 import math
 import shlex
@@ -13,6 +14,7 @@ from pathlib import Path
 import pytest
 from zenoh_helpers import FALLIN, REPO_ROOT, clean_environment
 
+from fallin.tools.cli.commands import sweep as command
 from fallin.tools.cli.main import main
 from fallin.tools.experiments import sweep, sweep_report
 from fallin.world import scenario as sc
@@ -247,3 +249,13 @@ def test_a_sweep_run_is_the_fallin_sim_run_of_its_seed(local: tuple[Path, str]) 
     alone = simulate(sc.load("random", robots=4, seed=11, max_time=30)).to_dict()
     assert alone == {**recorded, "closest_approach": alone["closest_approach"]}
     assert recorded["closest_approach"] in (None, alone["closest_approach"])
+
+
+def test_without_robots_a_sweep_runs_the_scenario_s_own_count() -> None:
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    assert command.spec_from_args(parser.parse_args(["--scenario", "paper-i"])).robots == (5,)
+    assert command.spec_from_args(parser.parse_args([])).robots == (8,)  # random's count
+    assert command.spec_from_args(parser.parse_args(["--scenario", "paper-i", "--robots", "3"])).robots == (3,)
+    with pytest.raises(sweep.SweepError, match="no-such"):
+        command.spec_from_args(parser.parse_args(["--scenario", "no-such"]))

@@ -28,7 +28,9 @@ from fallin.world import scenario as scenarios
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="random", help="built-in name or a .toml path (default random)")
     parser.add_argument("--profile", choices=sorted(scenarios.PROFILES), help="override the scenario's profile")
-    parser.add_argument("--robots", default="8", help="numbers of robots, comma-separated (default 8)")
+    parser.add_argument(
+        "--robots", help="numbers of robots, comma-separated (default: the scenario's own count, 8 for random)"
+    )
     parser.add_argument("--seeds", type=int, default=10, help="seeds per condition (default 10)")
     parser.add_argument("--seed-base", type=int, default=1, help="the first seed; seeds are K..K+N-1 (default 1)")
     parser.add_argument("--max-time", type=float, help="simulated seconds per run before giving up (default 900)")
@@ -65,12 +67,20 @@ def spec_from_args(args: argparse.Namespace) -> sweep.Spec:
     return sweep.Spec(
         scenario=args.scenario,
         profile=args.profile,
-        robots=sweep.parse_robots(args.robots),
+        robots=sweep.parse_robots(args.robots) if args.robots is not None else (_own_count(args.scenario),),
         seeds=args.seeds,
         seed_base=args.seed_base,
         max_time=args.max_time,
         settings=tuple(settings),
     )
+
+
+def _own_count(scenario: str) -> int:
+    """How many robots the scenario places when no --robots is given."""
+    try:
+        return len(scenarios.load(scenario).robots)
+    except (scenarios.ScenarioError, OSError) as error:
+        raise sweep.SweepError(str(error)) from error
 
 
 def _writable(*paths: str | None, force: bool, inputs: tuple[str, ...] = ()) -> None:
