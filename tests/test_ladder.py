@@ -50,7 +50,7 @@ def test_the_ends_of_the_supported_spacing_sort_untouched(spacing: float) -> Non
     scenario = _scenario(16, 2, spacing=spacing)
     summary = simulate(scenario)
     assert summary.sorted and summary.converged
-    assert summary.collisions == 0 and summary.position_set_error < 0.02
+    assert summary.collisions == 0 and summary.position_set_error < 0.05  # the levelling's few cm, as above
 
 
 def test_the_waves_give_every_robot_its_slot_index_and_the_team_size() -> None:
@@ -124,7 +124,7 @@ def test_a_line_the_ladder_cannot_run_is_refused_when_the_scenario_loads() -> No
 def test_robots_on_a_line_they_cannot_run_say_why_and_stand_still() -> None:
     # Past the scenario's check (a world built from a scenario edited in code): each robot refuses by itself.
     scenario = _scenario(4, 3)
-    wide = tuple(dataclasses.replace(spec, x=2.0 * spec.x) for spec in scenario.robots)
+    wide = tuple(dataclasses.replace(spec, x=4.0 * spec.x) for spec in scenario.robots)
     memories: dict[int, ladder.Memory] = {}
 
     def observe(observations: Any, commands: Any, latest: dict[int, ladder.Memory], state: Any) -> None:
@@ -132,7 +132,7 @@ def test_robots_on_a_line_they_cannot_run_say_why_and_stand_still() -> None:
 
     summary = simulate(dataclasses.replace(scenario, robots=wide, max_time=5.0), observers=(observe,))
     assert not summary.sorted
-    assert {ladder.status(m, 0).state for m in memories.values()} == {"spacing 2.00 m unsupported"}
+    assert {ladder.status(m, 0).state for m in memories.values()} == {"spacing 4.00 m unsupported"}
     assert all(abs(r.x - r.x0) < 1e-9 and abs(r.y - r.y0) < 1e-9 for r in summary.robots)
 
 

@@ -200,6 +200,8 @@ def test_a_swap_turns_back_when_its_partner_does_not_move() -> None:
     assert (going.phase, going.partner_moved, going.aborts) == (ladder.SWAP, True, 0)
     unseen = ladder._checked(replace(obs, fiducials=()), replace(noted, phase_ticks=check), PIONEER)
     assert unseen.phase == ladder.SWAP  # not seen: looked for until the last check tick
+    blind = ladder._checked(replace(obs, fiducials=()), replace(memory, phase_ticks=last), PIONEER)
+    assert (blind.phase, blind.aborts) == (ladder.LEVEL, 1)  # never seen since the decision: not swapped blind
 
 
 def test_the_round_is_timed_for_the_line_s_own_spacing() -> None:

@@ -61,8 +61,9 @@ WAVE_SLACK = 0.25  # hops: a neighbour's sign is seen one or two ticks (half a h
 # clock that reads a little off still puts it in the right one
 RELOCATE_GAIN = 0.5  # of the way toward where a neighbour's gap puts the robot (both sides of a gap correct)
 RELOCATE_WITHIN = 0.3  # m: a neighbour's gap that puts the robot further off than this is not its at-rest face
-ABORT_MOVE = 0.12  # m a partner must have moved in a swap's first quarter (`ladder_plan.check_ticks`): one swapping
-# moves 0.23 m or more, one at rest reads as moved by the finder's noise, 5 cm at most at 1 m
+ABORT_MOVE = 0.4  # of the half circle's radius: how far a partner must have moved in a swap's first quarter
+# (`ladder_plan.check_ticks`); one swapping moves 0.77 radii or more, one at rest reads as moved by the finder's
+# noise, about 0.1 radii (+-3 degrees at a spacing's distance)
 LINE_BAND = 0.3  # m: at the start, a laser hit this close in y to the robot is on the line
 
 
@@ -259,6 +260,8 @@ def _checked(obs: Observation, memory: Memory, params: ControllerParams) -> Memo
     back to its own slot before their paths meet."""
     seen = sight.position_of(obs, memory.partner)
     first, check, last = plan.check_ticks(memory.spacing, params)
+    if seen is None and memory.phase_ticks == last:  # not seen since the decision: not to be swapped with blind
+        return _turned_back(memory)
     if seen is None or not first <= memory.phase_ticks <= last:
         return memory
     at = (memory.x + seen[0], obs.y + seen[1])
@@ -266,8 +269,13 @@ def _checked(obs: Observation, memory: Memory, params: ControllerParams) -> Memo
         return replace(memory, partner_at=at) if memory.phase_ticks < check else replace(memory, partner_moved=True)
     if memory.phase_ticks < check:
         return memory
-    if math.dist(at, memory.partner_at) >= ABORT_MOVE:
+    if math.dist(at, memory.partner_at) >= ABORT_MOVE * memory.spacing / 2:
         return replace(memory, partner_moved=True)
+    return _turned_back(memory)
+
+
+def _turned_back(memory: Memory) -> Memory:
+    """A swap given up: back to the robot's own slot, facing as it did."""
     back = {"slot": memory.slot - memory.side * memory.spacing, "index": (memory.index or 0) - memory.side}
     return replace(memory, phase=LEVEL, phase_ticks=0, aborts=memory.aborts + 1, **back)
 
