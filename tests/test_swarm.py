@@ -9,6 +9,8 @@ The command timeout is the default one (2 s), so a late command or a missed tick
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from test_distributed import final_positions, processes  # noqa: F401 - processes: a fixture
 
@@ -43,6 +45,8 @@ def test_a_swarm_of_robot_processes_keeps_lockstep(processes, n, ticks):  # noqa
     )
     pids = [int(item.split(":")[1]) for item in listed.group(2).split(", ")]
     assert len(set(pids)) == n
+    # The robots yield the CPU to the world (orchestra.ROBOT_NICENESS): 300 starting at once starved its session.
+    assert {os.getpriority(os.PRIO_PROCESS, pid) for pid in pids} == {os.getpriority(os.PRIO_PROCESS, 0) + 5}
     watcher = Watcher()  # each robot's peak resident memory, read from /proc while it runs
     watcher.watch(dict.fromkeys(pids, "robot"))
     bare = bare_session(listed.group(1)).rss_kb

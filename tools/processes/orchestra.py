@@ -152,6 +152,7 @@ class Orchestra:
             for rid in self.ids:
                 argv = ["robot", "--run", self.name, "--id", str(rid), "--connect", self.endpoint, *claim]
                 self.robots[rid] = self._spawn(argv)
+                _yield_to_the_world(self.robots[rid].pid)
         except OSError as error:  # e.g. the router (the group's leader) died: no group to join
             say(f"cannot start the run's processes: {error}")
             return 1
@@ -215,3 +216,16 @@ def _stop(proc: Child, what: str, grace: float = STOP_GRACE) -> int:
     if killed:
         say(f"{what} (pid {proc.pid}) ignored SIGINT for {grace:g} s: killed")
     return status
+
+
+ROBOT_NICENESS = 5
+"""How much lower the robots' CPU priority is than the router's and the world's. Starting hundreds of robot
+processes on 2 cores (about a second of CPU each) otherwise starves the world of the CPU its zenoh session needs
+to keep its link: the router drops it, its liveliness token goes, and robots that see it gone for WORLD_GRACE give
+up (10% of them at 300 robots, seen in CI)."""
+
+
+def _yield_to_the_world(pid: int) -> None:
+    """Lower a robot process's priority below the world's (after it started: no code runs between fork and exec)."""
+    with contextlib.suppress(AttributeError, OSError):  # not POSIX, or the process is gone: the default priority
+        os.setpriority(os.PRIO_PROCESS, pid, ROBOT_NICENESS)
