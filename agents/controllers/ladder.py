@@ -247,8 +247,8 @@ def _decide(obs: Observation, memory: Memory, params: ControllerParams) -> Memor
         memory = replace(memory, x=relocated(sight.hits(obs), memory, params))
     memory = replace(memory, decided=instant, left_id=None, right_id=None)
     if (memory.robot > partner_id) == (side > 0):
-        slot, turn = memory.slot + side * memory.spacing, -1 if instant % 2 == 0 else 1
-        swap = {"side": side, "turn": turn, "slot": slot, "index": partner, "partner": partner_id}
+        slot = memory.slot + side * memory.spacing
+        swap = {"side": side, "slot": slot, "index": partner, "partner": partner_id}
         return replace(memory, phase=SWAP, phase_ticks=0, partner_at=None, partner_moved=False, **swap)
     return memory
 

@@ -31,7 +31,6 @@ class Memory(Struct, frozen=True):
     slot: float = 0.0  # the x of the slot it owns or is moving to
     target_y: float = 0.0
     side: int = 0  # the direction of the swap under way: +1 right, -1 left
-    turn: int = -1  # its half circle's: -1 clockwise (the right-mover over the top), +1 counter-clockwise
     facing: int = 1  # +1 up, -1 down: each swap turns a robot half round
     decided: int = -1  # the last swap instant the robot has decided at
     left_id: int | None = None  # the robots seen resting in the columns to the left and right since the last
@@ -45,6 +44,12 @@ class Memory(Struct, frozen=True):
     y_bias: float = 0.0  # how far the observed y and heading are off the line the neighbours rest on, as the
     heading_bias: float = 0.0  # fiducials of the resting robots either side show it (`_levelled`)
     problem: str = ""
+
+    @property
+    def turn(self) -> int:
+        """The half circle of the swap under way, decided at instant `decided`: -1 clockwise at an even instant (the
+        right-mover over the top), +1 counter-clockwise at an odd one."""
+        return -1 if self.decided % 2 == 0 else 1
 
     @property
     def state(self) -> str:
