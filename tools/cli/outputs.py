@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -76,3 +77,9 @@ def removed_on_failure(path: PathLike) -> Iterator[Path]:
             with contextlib.suppress(OSError):
                 out.unlink()
         raise
+
+
+def write_json(path: PathLike, document: object) -> None:
+    """Write `document` as indented JSON to `path`, removing the file if the write fails half way."""
+    with removed_on_failure(path), open(path, "w") as out:
+        json.dump(document, out, indent=1)

@@ -16,12 +16,11 @@ out. `--out` keeps every run as `fallin sweep --out` does (each with the `fallin
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
 from fallin.tools.cli.errors import Failed
-from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
+from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure, write_json
 from fallin.tools.cli.progress import Bar
 from fallin.tools.experiments import sensitivity, sensitivity_report, sweep, sweep_report
 
@@ -101,8 +100,7 @@ def run(args: argparse.Namespace) -> int:
     text = sensitivity_report.markdown(document)
     try:
         if args.out:
-            with removed_on_failure(args.out), open(args.out, "w") as out:
-                json.dump(document, out, indent=1)
+            write_json(args.out, document)
         if args.plot:
             with removed_on_failure(args.plot):
                 sensitivity_report.plot(document, args.plot)

@@ -14,12 +14,11 @@ from those statistics.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
 from fallin.tools.cli.errors import BadInput, Failed
-from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure
+from fallin.tools.cli.outputs import add_force_argument, check_outputs, removed_on_failure, write_json
 from fallin.tools.cli.progress import Bar
 from fallin.tools.experiments import sweep, sweep_report
 from fallin.world import scenario as scenarios
@@ -124,8 +123,7 @@ def run(args: argparse.Namespace) -> int:
     document = sweep_report.with_stats(sweep.results_document(spec, jobs, results, sys.argv))
     try:
         if args.out:
-            with removed_on_failure(args.out), open(args.out, "w") as out:
-                json.dump(document, out, indent=1)
+            write_json(args.out, document)
         if args.plot:
             with removed_on_failure(args.plot):
                 sweep_report.plot([document], args.plot)
